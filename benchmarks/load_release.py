@@ -1,0 +1,102 @@
+"""Load time, peak memory and window counts of the real-annotation world: CrossTask's 2,750 annotated videos with
+generated 3200-d features (about 8.5 GB), under every split protocol, for T = 3 and 4.
+
+    python -m benchmarks.load_release [--shared ../shared] [--features data/crosstask_real_features]
+
+Generates the features on first use. The measurement runs in a fresh process so its peak RSS is the loader's own.
+Writes benchmarks/results/load_release.{json,md}.
+"""
+
+import argparse
+import json
+import multiprocessing
+import platform
+import resource
+import time
+from pathlib import Path
+
+from plate_jax.data import crosstask, synthetic
+
+RESULTS = Path(__file__).parent / "results"
+
+
+def measure(shared: Path, features: Path) -> dict:
+    start = time.perf_counter()
+    release = crosstask.load_release(shared, features_dir=features)
+    load_seconds = time.perf_counter() - start
+    splits = shared / "crosstask_splits"
+    protocols = {
+        "random 70/30 (paper)": crosstask.make_split(release, "random", seed=0),
+        "official videos_val.csv": crosstask.make_split(release, "official"),
+        "PDPP split files": crosstask.make_split(
+            release, "file", train_file=splits / "pdpp_train_list.json", test_file=splits / "pdpp_test_list.json"
+        ),
+        "PlaTe split files": crosstask.make_split(
+            release, "file", train_file=splits / "plate_train.csv", test_file=splits / "plate_test.csv"
+        ),
+    }
+    counts, window_seconds, num_windows = {}, 0.0, 0
+    for name, split in protocols.items():
+        for horizon in (3, 4):
+            row = {}
+            for part in ("train", "val", "test"):
+                start = time.perf_counter()
+                windows = crosstask.build_windows(release, getattr(split, part), horizon)
+                window_seconds += time.perf_counter() - start
+                num_windows += len(windows)
+                row[part] = {"videos": len(getattr(split, part)), "windows": len(windows)}
+            counts[f"{name}, T={horizon}"] = row
+    return {
+        "videos": len(release.videos),
+        "feature_dim": release.feature_dim,
+        "load_release_seconds": load_seconds,
+        "build_windows_seconds": window_seconds,
+        "windows_per_second": num_windows / window_seconds,
+        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "counts": counts,
+        "report": str(release.report),
+    }
+
+
+def to_markdown(result: dict) -> str:
+    lines = [
+        f"# Loading the real-annotation world ({result['videos']} videos, D = {result['feature_dim']})",
+        "",
+        f"Machine: {result['machine']}. Page cache warm (features just written).",
+        "",
+        f"- load_release (annotations + feature headers): {result['load_release_seconds']:.2f} s",
+        f"- build_windows, all protocols and horizons: {result['build_windows_seconds']:.1f} s, "
+        f"{result['windows_per_second']:.0f} windows/s",
+        f"- peak RSS of the measuring process: {result['peak_rss_mib']:.0f} MiB",
+        "",
+        "| protocol, horizon | train videos / windows | validation | test |",
+        "| --- | --- | --- | --- |",
+    ]
+    for name, row in result["counts"].items():
+        cells = [f"{row[p]['videos']} / {row[p]['windows']}" for p in ("train", "val", "test")]
+        lines.append(f"| {name} | {' | '.join(cells)} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--shared", type=Path, default=Path("../shared"))
+    parser.add_argument("--features", type=Path, default=Path("data/crosstask_real_features"))
+    args = parser.parse_args()
+    generation_seconds = None
+    if not args.features.is_dir():
+        start = time.perf_counter()
+        synthetic.synthesize_features(args.shared, args.features, progress=True)
+        generation_seconds = time.perf_counter() - start
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        result = pool.apply(measure, (args.shared, args.features))
+    result["generation_seconds"] = generation_seconds
+    result["machine"] = f"{platform.processor() or platform.machine()}, {multiprocessing.cpu_count()} cores"
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "load_release.json").write_text(json.dumps(result, indent=2) + "\n")
+    (RESULTS / "load_release.md").write_text(to_markdown(result))
+    print(to_markdown(result))
+
+
+if __name__ == "__main__":
+    main()
