@@ -1,0 +1,17 @@
+"""PlaTe on the built-in procedural-video world, T = 3 (generated into data/ on first use; no download).
+
+    python train.py --config configs/synthetic_t3.py --workdir workdirs/synthetic_t3
+
+Expected on a 2-core CPU: see README "Results".
+"""
+
+from plate_jax.config import base_config
+
+
+def get_config():
+    config = base_config()
+    config.data.source = "synthetic"
+    config.data.horizon = 3
+    config.train.num_epochs = 100  # the paper's 200 epochs at 1e-4 would not fit ~10 minutes on 2 CPU cores
+    config.train.learning_rate = 1e-3
+    return config

@@ -1,0 +1,55 @@
+"""The base config every configs/*.py starts from: the paper's settings, one comment per field."""
+
+import dataclasses
+
+import ml_collections
+
+from plate_jax.data import synthetic
+
+
+def base_config() -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.seed = 0  # parameter init, dropout and batch order
+
+    c.data = ml_collections.ConfigDict()
+    c.data.source = "crosstask"  # crosstask: a release on disk; synthetic: the built-in procedural-video world
+    c.data.root = ""  # crosstask: DATA_ROOT holding crosstask_release/ (and crosstask_features/)
+    c.data.features_dir = ""  # crosstask: features folder when not DATA_ROOT/crosstask_features
+    c.data.cache_dir = "data"  # synthetic: worlds are generated here on first use
+    c.data.world = dataclasses.asdict(synthetic.WorldConfig())  # synthetic: tasks, steps, videos, variation
+    c.data.features = dataclasses.asdict(synthetic.FeatureConfig())  # synthetic: feature weights, gap, noise
+    c.data.vocabulary = "merged"  # merged: 105 shared step names (paper); task_specific: 133 classes (official code)
+    c.data.horizon = 3  # T, the number of actions to plan
+    c.data.delta = 2.0  # seconds of features averaged into one observation
+    c.data.split = "random"  # random (paper: 70/30 per task) | official (videos_val.csv) | file
+    c.data.split_seed = 0  # the random split's and the validation carve-out's seed
+    c.data.test_fraction = 0.3  # random split: share of each task's videos in test
+    c.data.val_fraction = 0.1  # share of each task's training videos held out for model selection
+    c.data.train_file = ""  # file split: JSON [{vid, task}] or CSV task,vid (empty: every non-test video)
+    c.data.test_file = ""  # file split: as train_file
+
+    c.model = ml_collections.ConfigDict()
+    c.model.state_dim = 32  # L_s, the latent state size
+    c.model.encoder_hidden = 64  # the encoder's hidden Dense layer
+    c.model.encoder = "mlp"  # mlp for feature vectors, conv for images
+    c.model.d_model = 128  # transformer width (the paper's 137 = 32 + 105 is not divisible by 8 heads)
+    c.model.num_layers = 8  # transformer blocks
+    c.model.num_heads = 8  # attention heads
+    c.model.mlp_dim = 512  # hidden width of each block's MLP
+    c.model.dropout = 0.1  # attention and residual dropout
+
+    c.loss = ml_collections.ConfigDict()
+    c.loss.state_weight = 1.0  # weight of sum_t ||s_hat_{t+1} - s_{t+1}||_2
+    c.loss.action_weight = 1.0  # weight of sum_t CE(logits_t, a_t)
+    c.loss.state_target_gradient = True  # the gradient also flows into the state target f(o_{t+1}, o_g)
+
+    c.train = ml_collections.ConfigDict()
+    c.train.num_epochs = 200  # paper
+    c.train.batch_size = 64  # global batch, split over devices
+    c.train.learning_rate = 1e-4  # Adam, constant (paper)
+    c.train.num_devices = 0  # data-parallel devices; 0 = all local devices
+    c.train.eval_every = 10  # validate (and offer the best checkpoint) every this many epochs
+    c.train.log_every = 50  # log training metrics every this many steps
+    c.train.keep_checkpoints = 3  # latest checkpoints kept besides the best
+    c.train.eval_batch_size = 1024  # planning batch for validation and test
+    return c

@@ -1,0 +1,164 @@
+"""PlaTe's networks (paper section III) in flax.linen.
+
+StateEncoder f maps (o_t, o_g) to a latent state s_t. PlanningTransformer reads tokens concat(s_t, onehot(a_{t-1}))
+(a_0 = zeros, the BOS token) through a causal pre-LayerNorm transformer and predicts, at each position t, the next
+state s_hat_{t+1} and the logits of a_t. Training is teacher-forced over the whole sequence; decoding runs one token at
+a time with an explicit key-value cache (a pytree in and out), so planning costs one token per step.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import flax.linen as nn
+
+NEG_INF = -1e9  # a large finite number: masked logits stay NaN-free
+
+Cache = list[dict[str, jax.Array]]  # per layer: k, v [B, max_len, heads, head_dim]
+
+
+class StateEncoder(nn.Module):
+    """f(o_t, o_g): Dense(hidden), LeakyReLU, Dense(state_dim) on concat(o_t, o_g) (feature observations).
+
+    Each observation is layer-normalised first, so features of any scale (3200-d CrossTask vectors, generated
+    worlds) start training in the same regime; the paper does not say how it scaled its inputs.
+    """
+
+    hidden: int = 64
+    state_dim: int = 32
+
+    @nn.compact
+    def __call__(self, obs_BxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
+        norm = nn.LayerNorm(name="input_norm")
+        x = jnp.concatenate([norm(obs_BxO.astype(jnp.float32)), norm(goal_BxO.astype(jnp.float32))], -1)
+        x = nn.leaky_relu(nn.Dense(self.hidden)(x))
+        return _unit_scale(nn.Dense(self.state_dim)(x))
+
+
+class ImageStateEncoder(nn.Module):
+    """f(o_t, o_g) for uint8 images: a small conv net over the channel-stacked pair, then the same two Dense layers."""
+
+    hidden: int = 64
+    state_dim: int = 32
+    channels: tuple[int, ...] = (16, 32, 32, 32)
+
+    @nn.compact
+    def __call__(self, obs_BxHxWx3: jax.Array, goal_BxHxWx3: jax.Array) -> jax.Array:
+        x = jnp.concatenate([obs_BxHxWx3, goal_BxHxWx3], -1).astype(jnp.float32) / 255.0
+        for channels in self.channels:
+            x = nn.relu(nn.Conv(channels, (3, 3), strides=(2, 2))(x))
+        x = x.reshape(x.shape[0], -1)
+        x = nn.leaky_relu(nn.Dense(self.hidden)(x))
+        return _unit_scale(nn.Dense(self.state_dim)(x))
+
+
+def _unit_scale(s_BxS: jax.Array) -> jax.Array:
+    """States with zero mean and unit variance over their L_s entries: the state loss can neither shrink nor inflate
+    them, so its value compares across runs and with a constant predictor's."""
+    return nn.LayerNorm(use_bias=False, use_scale=False, name="state_norm")(s_BxS)
+
+
+class SelfAttention(nn.Module):
+    """Causal multi-head self-attention; with a cache, the new keys and values are written at `index` first."""
+
+    num_heads: int
+    dropout: float
+
+    @nn.compact
+    def __call__(self, x_BxQxD, index, cache: dict | None, deterministic: bool):
+        d_model = x_BxQxD.shape[-1]
+        head_dim = d_model // self.num_heads
+        qkv = nn.DenseGeneral((3, self.num_heads, head_dim), use_bias=False, name="qkv")(x_BxQxD)  # [B,Q,3,H,Dh]
+        q_BxQxHxK, k_BxQxHxK, v_BxQxHxK = qkv[:, :, 0], qkv[:, :, 1], qkv[:, :, 2]
+        if cache is not None:
+            k_BxQxHxK = jax.lax.dynamic_update_slice_in_dim(cache["k"], k_BxQxHxK, index, axis=1)
+            v_BxQxHxK = jax.lax.dynamic_update_slice_in_dim(cache["v"], v_BxQxHxK, index, axis=1)
+            cache = {"k": k_BxQxHxK, "v": v_BxQxHxK}
+        query_pos = index + jnp.arange(x_BxQxD.shape[1])
+        mask_QxL = jnp.arange(k_BxQxHxK.shape[1])[None, :] <= query_pos[:, None]
+        logits_BxHxQxL = jnp.einsum("bqhd,blhd->bhql", q_BxQxHxK, k_BxQxHxK) / jnp.sqrt(head_dim).astype(x_BxQxD.dtype)
+        weights = jax.nn.softmax(jnp.where(mask_QxL, logits_BxHxQxL, NEG_INF), axis=-1)
+        weights = nn.Dropout(self.dropout)(weights, deterministic=deterministic)
+        out_BxQxHxK = jnp.einsum("bhql,blhd->bqhd", weights, v_BxQxHxK)
+        return nn.DenseGeneral(d_model, axis=(-2, -1), name="out")(out_BxQxHxK), cache
+
+
+class Block(nn.Module):
+    """A pre-LayerNorm transformer block: x + attn(LN(x)), then x + MLP(LN(x))."""
+
+    num_heads: int
+    mlp_dim: int
+    dropout: float
+
+    @nn.compact
+    def __call__(self, x_BxQxD, index, cache, deterministic: bool):
+        h, cache = SelfAttention(self.num_heads, self.dropout)(nn.LayerNorm()(x_BxQxD), index, cache, deterministic)
+        x_BxQxD = x_BxQxD + nn.Dropout(self.dropout)(h, deterministic=deterministic)
+        h = nn.Dense(x_BxQxD.shape[-1])(nn.gelu(nn.Dense(self.mlp_dim)(nn.LayerNorm()(x_BxQxD))))
+        return x_BxQxD + nn.Dropout(self.dropout)(h, deterministic=deterministic), cache
+
+
+class PlanningTransformer(nn.Module):
+    """PlaTe: encoder f, a causal transformer over (state, previous action) tokens, a state head and an action head."""
+
+    num_actions: int
+    max_len: int  # longest token sequence (the horizon T)
+    state_dim: int = 32
+    encoder_hidden: int = 64
+    encoder: str = "mlp"  # "mlp" for feature vectors, "conv" for uint8 images
+    d_model: int = 128
+    num_layers: int = 8
+    num_heads: int = 8
+    mlp_dim: int = 512
+    dropout: float = 0.1
+
+    def setup(self):
+        if self.d_model % self.num_heads:
+            raise ValueError(f"model.d_model={self.d_model} must be divisible by model.num_heads={self.num_heads}")
+        encoders = {"mlp": StateEncoder, "conv": ImageStateEncoder}
+        if self.encoder not in encoders:
+            raise ValueError(f"model.encoder must be one of {sorted(encoders)}, got {self.encoder!r}")
+        self.state_encoder = encoders[self.encoder](self.encoder_hidden, self.state_dim)
+        self.token_proj = nn.Dense(self.d_model)
+        self.pos_embed = self.param("pos_embed", nn.initializers.normal(0.02), (self.max_len, self.d_model))
+        self.blocks = [Block(self.num_heads, self.mlp_dim, self.dropout) for _ in range(self.num_layers)]
+        self.final_norm = nn.LayerNorm()
+        self.state_head = nn.Dense(self.state_dim)
+        self.action_head = nn.Dense(self.num_actions)
+
+    def __call__(self, obs_BxNxO: jax.Array, actions_BxT: jax.Array, *, deterministic: bool = True):
+        """Teacher-forced pass: states s_1..s_{T+1} = f(o_t, o_g), predicted next states [B, T, S], logits [B, T, V]."""
+        states_BxNxS = self.encode(obs_BxNxO, obs_BxNxO[:, -1])
+        bos_Bx1 = jnp.full_like(actions_BxT[:, :1], -1)
+        prev_BxT = jnp.concatenate([bos_Bx1, actions_BxT[:, :-1]], 1)
+        next_BxTxS, logits_BxTxV, _ = self.step(states_BxNxS[:, :-1], prev_BxT, deterministic=deterministic)
+        return states_BxNxS, next_BxTxS, logits_BxTxV
+
+    def encode(self, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
+        """s_t = f(o_t, o_g) for every t: [B, N, S]."""
+        b, n = obs_BxNxO.shape[:2]
+        goal_BxNxO = jnp.broadcast_to(goal_BxO[:, None], obs_BxNxO.shape)
+        flat = lambda x: x.reshape(b * n, *x.shape[2:])  # noqa: E731
+        return self.state_encoder(flat(obs_BxNxO), flat(goal_BxNxO)).reshape(b, n, self.state_dim)
+
+    def step(self, states_BxQxS, prev_actions_BxQ, *, index=0, cache: Cache | None = None, deterministic=True):
+        """Tokens at positions index..index+Q-1 (prev action -1 is BOS): next states, action logits, updated cache."""
+        onehot_BxQxV = jax.nn.one_hot(prev_actions_BxQ, self.num_actions)  # -1 -> the zero vector
+        x = self.token_proj(jnp.concatenate([states_BxQxS, onehot_BxQxV], -1))
+        x = x + jax.lax.dynamic_slice_in_dim(self.pos_embed, index, x.shape[1])[None]
+        new_cache = []
+        for layer, block in enumerate(self.blocks):
+            x, layer_cache = block(x, index, None if cache is None else cache[layer], deterministic)
+            new_cache.append(layer_cache)
+        x = self.final_norm(x)
+        return self.state_head(x), self.action_head(x), (None if cache is None else new_cache)
+
+
+def init_cache(model: PlanningTransformer, batch_size: int) -> Cache:
+    """An empty key-value cache for `batch_size` sequences of up to model.max_len tokens (zeros, never jnp.empty)."""
+    shape = (batch_size, model.max_len, model.num_heads, model.d_model // model.num_heads)
+    return [{"k": jnp.zeros(shape), "v": jnp.zeros(shape)} for _ in range(model.num_layers)]
+
+
+def count_params(params) -> int:
+    return sum(x.size for x in jax.tree.leaves(params))

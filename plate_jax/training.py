@@ -1,0 +1,267 @@
+"""Training: TrainState, a pure pmap-ready train_step, eval_step, and train_and_evaluate(config, workdir).
+
+Data order is a function of (seed, epoch) and dropout keys of (seed, step), so a run resumed from a checkpoint at an
+epoch boundary ends with exactly the parameters of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+import optax
+from flax import struct
+from flax.training import train_state
+from tensorboardX import SummaryWriter
+from tqdm import tqdm
+
+from plate_jax import metrics as plan_metrics
+from plate_jax.checkpointing import Checkpoints
+from plate_jax.data import Datasets, load_datasets
+from plate_jax.data.pipeline import Batch, PlanningSet, batches, device_split
+from plate_jax.losses import plate_loss
+from plate_jax.model import PlanningTransformer
+from plate_jax.planning import greedy_plan
+
+Metrics = dict[str, jax.Array]
+
+
+class TrainingDiverged(RuntimeError):
+    """The loss became non-finite; the checkpoints from before it are kept."""
+
+
+@dataclasses.dataclass(frozen=True)
+class LossWeights:
+    state_weight: float = 1.0
+    action_weight: float = 1.0
+    state_target_gradient: bool = True
+
+
+class TrainState(train_state.TrainState):
+    loss: LossWeights = struct.field(pytree_node=False, default=LossWeights())
+
+
+def make_model(config: ml_collections.ConfigDict, num_actions: int) -> PlanningTransformer:
+    return PlanningTransformer(num_actions=num_actions, max_len=config.data.horizon, **config.model)
+
+
+def create_train_state(config, model: PlanningTransformer, obs_shape, obs_dtype, rng: jax.Array) -> TrainState:
+    horizon = config.data.horizon
+    obs = jnp.zeros((1, horizon + 1, *obs_shape), obs_dtype)
+    params = model.init(rng, obs, jnp.zeros((1, horizon), jnp.int32))["params"]
+    return TrainState.create(
+        apply_fn=model.apply,
+        params=params,
+        tx=optax.adam(config.train.learning_rate),
+        loss=LossWeights(**config.loss),
+    )
+
+
+def _loss_terms(state: TrainState, params, batch: Batch, rngs, deterministic: bool):
+    states, next_states, logits = state.apply_fn(
+        {"params": params}, batch["obs"], batch["actions"], deterministic=deterministic, rngs=rngs
+    )
+    return plate_loss(states, next_states, logits, batch["actions"], **dataclasses.asdict(state.loss))
+
+
+def _sums(terms: dict[str, jax.Array]) -> Metrics:
+    """Per-sample terms summed over the batch, plus the sample count: normalised on the host."""
+    sums = {key: value.sum() for key, value in terms.items()}
+    sums["count"] = jnp.asarray(terms["loss"].shape[0], jnp.float32)
+    return sums
+
+
+def train_step(
+    state: TrainState, batch: Batch, rng: jax.Array, *, axis_name: str | None = None
+) -> tuple[TrainState, Metrics]:
+    """One Adam step on a batch. With `axis_name`, gradients are averaged and metric sums added across that axis."""
+    rng = jax.random.fold_in(rng, state.step)
+    if axis_name is not None:
+        rng = jax.random.fold_in(rng, jax.lax.axis_index(axis_name))
+    grad_fn = jax.value_and_grad(lambda p: _loss_terms(state, p, batch, {"dropout": rng}, False), has_aux=True)
+    (_, terms), grads = grad_fn(state.params)
+    sums = _sums(terms)
+    if axis_name is not None:
+        grads = jax.lax.pmean(grads, axis_name)
+        sums = jax.lax.psum(sums, axis_name)
+    return state.apply_gradients(grads=grads), sums
+
+
+@jax.jit
+def eval_step(state: TrainState, batch: Batch) -> Metrics:
+    """Teacher-forced loss terms without dropout, as sums plus a count."""
+    _, terms = _loss_terms(state, state.params, batch, {}, True)
+    return _sums(terms)
+
+
+def normalise(sums: dict, horizon: int) -> dict[str, float]:
+    """Per-sample means of summed metrics; correct actions become the teacher-forced step accuracy."""
+    sums = {key: float(value) for key, value in jax.device_get(sums).items()}
+    count = sums.pop("count")
+    out = {key: value / count for key, value in sums.items()}
+    out["teacher_forced_accuracy"] = out.pop("correct_actions") / horizon
+    return out
+
+
+def replicate(tree, num_devices: int):
+    """A leading device axis on every leaf, as host arrays that jax.pmap shards (restored leaves may be committed)."""
+    return jax.tree.map(lambda x: np.broadcast_to(np.asarray(x), (num_devices, *np.shape(x))), tree)
+
+
+def _add(total: dict | None, sums: dict) -> dict:
+    return sums if total is None else jax.tree.map(jnp.add, total, sums)
+
+
+def evaluate(state: TrainState, model: PlanningTransformer, data: PlanningSet, batch_size: int) -> dict[str, float]:
+    """Teacher-forced loss terms and greedy-planning SR / accuracy / per-sample mIoU on a planning set."""
+    total, plans = None, []
+    for batch in batches(data, batch_size, seed=0, epoch=0, shuffle=False, drop_remainder=False):
+        total = _add(total, eval_step(state, batch))
+        obs = batch["obs"]
+        plans.append(greedy_plan(model, {"params": state.params}, obs[:, 0], obs[:, -1], horizon=data.horizon).actions)
+    result = normalise(total, data.horizon)
+    result.update(plan_metrics.plan_metrics(np.concatenate(plans), data.actions))
+    return result
+
+
+class _Log:
+    """metrics.jsonl (deterministic content: no wall-clock times) and TensorBoard scalars."""
+
+    def __init__(self, workdir: Path, resume_step: int):
+        self.path = workdir / "metrics.jsonl"
+        kept = []
+        if self.path.exists():  # drop what a killed run logged after its last checkpoint
+            kept = [line for line in self.path.read_text().splitlines() if json.loads(line)["step"] <= resume_step]
+        self.path.write_text("".join(line + "\n" for line in kept))
+        self.writer = SummaryWriter(str(workdir / "tensorboard"))
+
+    def write(self, step: int, split: str, values: dict[str, float]) -> None:
+        with self.path.open("a") as f:
+            f.write(json.dumps({"step": step, "split": split, **values}) + "\n")
+        for key, value in values.items():
+            self.writer.add_scalar(f"{split}/{key}", value, step)
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+def _check_config(config: ml_collections.ConfigDict, workdir: Path) -> None:
+    """Write config.json; a workdir trained with another config (num_epochs aside) is refused."""
+    path = workdir / "config.json"
+    current = json.loads(config.to_json())
+    if path.exists():
+        saved = json.loads(path.read_text())
+        for c in (saved, current):
+            c["train"].pop("num_epochs")
+        if saved != current:
+            raise ValueError(f"{workdir} holds a run with a different config ({path}); use a new --workdir")
+    path.write_text(config.to_json(indent=2) + "\n")
+
+
+def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -> dict:
+    """Train, validate every eval_every epochs, keep checkpoints, and write results.json for the best checkpoint."""
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    data: Datasets = load_datasets(config.data)
+    print(data.report)
+    if len(data.train) < config.train.batch_size:
+        raise ValueError(f"train.batch_size={config.train.batch_size} exceeds the {len(data.train)} training windows")
+    _check_config(config, workdir)
+
+    model = make_model(config, data.train.num_actions)
+    init_rng, dropout_rng = jax.random.split(jax.random.key(config.seed))
+    state = create_train_state(config, model, data.train.obs_shape, data.train.obs.dtype, init_rng)
+    checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
+    if checkpoints.latest_step() is not None:
+        state = checkpoints.restore("latest", state)
+        print(f"resumed from step {int(state.step)} in {workdir / 'checkpoints'}")
+    steps_per_epoch = len(data.train) // config.train.batch_size
+    start_epoch = int(state.step) // steps_per_epoch
+    log = _Log(workdir, int(state.step))
+
+    num_devices = config.train.num_devices or jax.local_device_count()
+    if config.train.batch_size % num_devices:
+        raise ValueError(f"train.batch_size={config.train.batch_size} does not split over {num_devices} devices")
+    if num_devices > 1:
+        devices = jax.local_devices()[:num_devices]
+        step_fn = jax.pmap(
+            functools.partial(train_step, axis_name="batch"),
+            axis_name="batch",
+            in_axes=(0, 0, None),
+            devices=devices,
+            donate_argnums=0,
+        )
+        state = replicate(state, num_devices)
+        prepare, unreplicate = (lambda b: device_split(b, num_devices)), (lambda s: jax.tree.map(lambda x: x[0], s))
+    else:
+        step_fn = jax.jit(train_step, donate_argnums=0)
+        prepare = unreplicate = lambda x: x  # noqa: E731
+
+    horizon, start_time, trained = config.data.horizon, time.perf_counter(), 0
+    progress = tqdm(total=steps_per_epoch * config.train.num_epochs, initial=int(start_epoch * steps_per_epoch))
+    try:
+        for epoch in range(start_epoch, config.train.num_epochs):
+            epoch_sums, window = None, None
+            epoch_batches = batches(data.train, config.train.batch_size, seed=config.seed, epoch=epoch)
+            for i, batch in enumerate(epoch_batches):
+                state, sums = step_fn(state, prepare(batch), dropout_rng)
+                sums = unreplicate(sums)
+                epoch_sums, window = _add(epoch_sums, sums), _add(window, sums)
+                step = epoch * steps_per_epoch + i + 1
+                progress.update()
+                trained += config.train.batch_size
+                if step % config.train.log_every == 0:
+                    values = normalise(window, horizon)
+                    log.write(step, "train", values)
+                    progress.set_postfix(loss=f"{values['loss']:.3f}")
+                    window = None
+            step = (epoch + 1) * steps_per_epoch
+            if not np.isfinite(float(epoch_sums["loss"])):
+                last = checkpoints.latest_step()
+                raise TrainingDiverged(
+                    f"the training loss became non-finite in epoch {epoch + 1} (by step {step}); "
+                    f"the last good checkpoint is step {last} in {workdir / 'checkpoints'}"
+                )
+            val = None
+            if (epoch + 1) % config.train.eval_every == 0 or epoch + 1 == config.train.num_epochs:
+                val = evaluate(unreplicate(state), model, data.val, config.train.eval_batch_size)
+                log.write(step, "val", val)
+            checkpoints.save(step, unreplicate(state), val)
+    finally:
+        progress.close()
+        checkpoints.close()
+        log.close()
+    seconds = time.perf_counter() - start_time
+
+    checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
+    best = checkpoints.restore("best", unreplicate(state))
+    results = {
+        "best_step": checkpoints.best_step(),
+        "val": evaluate(best, model, data.val, config.train.eval_batch_size),
+        "test": evaluate(best, model, data.test, config.train.eval_batch_size),
+        "num_train_windows": len(data.train),
+        "steps_per_epoch": steps_per_epoch,
+        "train_seconds": seconds,
+        "train_samples_per_second": trained / seconds if trained else None,
+    }
+    checkpoints.close()
+    (workdir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    print(results_table(results, horizon))
+    return results
+
+
+def results_table(results: dict, horizon: int) -> str:
+    rows = ["| split | T | SR % | accuracy % | mIoU % (per sample) |", "| --- | --- | --- | --- | --- |"]
+    for split in ("val", "test"):
+        r = results[split]
+        rows.append(f"| {split} | {horizon} | {100 * r['sr']:.2f} | {100 * r['accuracy']:.2f} | {100 * r['miou']:.2f} |")
+    return f"greedy planning, best checkpoint (step {results['best_step']}, selected on validation SR):\n" + "\n".join(
+        rows
+    )

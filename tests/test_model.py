@@ -1,0 +1,66 @@
+"""The planning transformer: causal, cached decoding equals the full pass, both encoders."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from plate_jax.model import PlanningTransformer, init_cache
+
+MODEL = PlanningTransformer(num_actions=7, max_len=4, d_model=32, num_layers=2, num_heads=4, mlp_dim=64, dropout=0.0)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    obs = jax.random.normal(jax.random.key(0), (3, 5, 10))
+    actions = jnp.array([[1, 2, 3, 4], [0, 0, 0, 0], [6, 5, 4, 3]])
+    return obs, actions, MODEL.init(jax.random.key(1), obs, actions)
+
+
+def test_shapes_and_unit_scale_states(setup):
+    obs, actions, params = setup
+    states, next_states, logits = MODEL.apply(params, obs, actions)
+    assert states.shape == (3, 5, 32) and next_states.shape == (3, 4, 32) and logits.shape == (3, 4, 7)
+    np.testing.assert_allclose(states.mean(-1), 0, atol=1e-5)
+    np.testing.assert_allclose(states.std(-1), 1, atol=1e-3)
+
+
+def test_causal_outputs_ignore_later_tokens(setup):
+    obs, actions, params = setup
+    _, next_a, logits_a = MODEL.apply(params, obs, actions)
+    changed_obs = obs.at[:, 2].set(5.0)  # o_3 only enters tokens 3 onwards
+    _, next_b, logits_b = MODEL.apply(params, changed_obs, actions.at[:, 2].set(6))  # a_3 enters token 4
+    np.testing.assert_allclose(logits_a[:, :2], logits_b[:, :2], atol=1e-5)
+    np.testing.assert_allclose(next_a[:, :2], next_b[:, :2], atol=1e-5)
+    assert not np.allclose(logits_a[:, 2:], logits_b[:, 2:])
+
+
+def test_cached_decoding_equals_the_full_pass(setup):
+    obs, actions, params = setup
+    states, next_full, logits_full = MODEL.apply(params, obs, actions)
+    prev = jnp.concatenate([jnp.full((3, 1), -1), actions[:, :-1]], 1)
+    cache, logits, nexts = init_cache(MODEL, 3), [], []
+    for t in range(4):
+        next_t, logits_t, cache = MODEL.apply(
+            params, states[:, t : t + 1], prev[:, t : t + 1], index=t, cache=cache, method=MODEL.step
+        )
+        logits.append(logits_t)
+        nexts.append(next_t)
+    np.testing.assert_allclose(jnp.concatenate(logits, 1), logits_full, atol=1e-5)
+    np.testing.assert_allclose(jnp.concatenate(nexts, 1), next_full, atol=1e-5)
+
+
+def test_image_encoder():
+    model = PlanningTransformer(num_actions=7, max_len=3, encoder="conv", d_model=16, num_layers=1, num_heads=2)
+    images = jax.random.randint(jax.random.key(0), (2, 4, 32, 32, 3), 0, 256).astype(jnp.uint8)
+    actions = jnp.zeros((2, 3), jnp.int32)
+    params = model.init(jax.random.key(1), images, actions)
+    states, _, logits = model.apply(params, images, actions)
+    assert states.shape == (2, 4, 32) and logits.shape == (2, 3, 7)
+    assert not np.allclose(states[:, 0], states[:, 1])
+
+
+def test_bad_model_config_is_a_clear_error():
+    model = PlanningTransformer(num_actions=3, max_len=2, d_model=30, num_heads=8)
+    with pytest.raises(ValueError, match=r"model.d_model=30 must be divisible by model.num_heads=8"):
+        model.init(jax.random.key(0), jnp.zeros((1, 3, 4)), jnp.zeros((1, 2), jnp.int32))

@@ -1,0 +1,165 @@
+"""Training: multi-device equals single-device, runs are deterministic, resumes are exact, kills lose nothing."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from plate_jax import training
+from plate_jax.checkpointing import Checkpoints
+from plate_jax.config import base_config
+from plate_jax.data import load_datasets
+from plate_jax.data.pipeline import batches, device_split
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = {
+    "data.source": "synthetic",
+    "data.world.num_tasks": 3,
+    "data.world.num_actions": 10,
+    "data.world.videos_per_task": 12,
+    "data.features.feature_dim": 16,
+    "model.d_model": 16,
+    "model.num_layers": 2,
+    "model.num_heads": 2,
+    "model.mlp_dim": 32,
+    "train.batch_size": 8,
+    "train.num_epochs": 4,
+    "train.eval_every": 2,
+    "train.log_every": 3,
+    "train.learning_rate": 1e-3,
+}
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("worlds")
+
+
+def tiny_config(cache_dir, **overrides):
+    config = base_config()
+    for key, value in {**TINY, "data.cache_dir": str(cache_dir), **overrides}.items():
+        *path, leaf = key.split(".")
+        node = config
+        for name in path:
+            node = node[name]
+        node[leaf] = value
+    config.lock()
+    return config
+
+
+def final_params(workdir):
+    checkpoints = Checkpoints(Path(workdir) / "checkpoints")
+    params = checkpoints.latest.restore(checkpoints.latest_step())["params"]
+    checkpoints.close()
+    return params
+
+
+def assert_trees_equal(a, b):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+@pytest.fixture(scope="module")
+def straight_run(cache_dir, tmp_path_factory):
+    workdir = tmp_path_factory.mktemp("straight")
+    results = training.train_and_evaluate(tiny_config(cache_dir), workdir)
+    return workdir, results
+
+
+def test_two_devices_match_one_device(cache_dir):
+    config = tiny_config(cache_dir, **{"model.dropout": 0.0})
+    data = load_datasets(config.data)
+    model = training.make_model(config, data.train.num_actions)
+    state = training.create_train_state(config, model, data.train.obs_shape, np.float32, jax.random.key(0))
+    rng = jax.random.key(1)
+    single = jax.jit(training.train_step)
+    multi = jax.pmap(
+        lambda s, b, r: training.train_step(s, b, r, axis_name="batch"), axis_name="batch", in_axes=(0, 0, None)
+    )
+    one, two = state, training.replicate(state, 2)
+    for batch in list(batches(data.train, 8, seed=0, epoch=0))[:4]:
+        one, sums_one = single(one, batch, rng)
+        two, sums_two = multi(two, device_split(batch, 2), rng)
+        np.testing.assert_allclose(sums_two["loss"][0], sums_one["loss"], rtol=1e-5)
+    for x, y in zip(jax.tree.leaves(one.params), jax.tree.leaves(two.params), strict=True):
+        np.testing.assert_allclose(np.asarray(y[0]), np.asarray(x), rtol=1e-4, atol=1e-6)
+
+
+def test_train_and_evaluate_writes_its_workdir(straight_run):
+    workdir, results = straight_run
+    assert (workdir / "config.json").exists() and list((workdir / "tensorboard").iterdir())
+    on_disk = json.loads((workdir / "results.json").read_text())
+    assert on_disk["best_step"] == results["best_step"] and set(on_disk["test"]) >= {"sr", "accuracy", "miou"}
+    lines = [json.loads(line) for line in (workdir / "metrics.jsonl").read_text().splitlines()]
+    val = [line for line in lines if line["split"] == "val"]
+    assert [line["step"] for line in val] == [2 * results["steps_per_epoch"], 4 * results["steps_per_epoch"]]
+    best_sr = {line["step"]: line["sr"] for line in val}[results["best_step"]]
+    assert best_sr == max(line["sr"] for line in val)  # chosen on validation
+    assert lines[-1]["loss"] < lines[0]["loss"]
+
+
+def test_same_config_and_seed_give_identical_metrics(straight_run, cache_dir, tmp_path):
+    workdir, _ = straight_run
+    training.train_and_evaluate(tiny_config(cache_dir), tmp_path)
+    assert (tmp_path / "metrics.jsonl").read_text() == (workdir / "metrics.jsonl").read_text()
+
+
+def test_stop_and_resume_equals_a_straight_run(straight_run, cache_dir, tmp_path):
+    training.train_and_evaluate(tiny_config(cache_dir, **{"train.num_epochs": 2}), tmp_path)
+    training.train_and_evaluate(tiny_config(cache_dir), tmp_path)
+    assert_trees_equal(final_params(tmp_path), final_params(straight_run[0]))
+    assert (tmp_path / "metrics.jsonl").read_text() == (straight_run[0] / "metrics.jsonl").read_text()
+
+
+def test_a_different_config_is_refused_on_an_existing_workdir(straight_run, cache_dir):
+    with pytest.raises(ValueError, match="holds a run with a different config"):
+        training.train_and_evaluate(tiny_config(cache_dir, **{"model.num_layers": 3}), straight_run[0])
+
+
+def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(cache_dir, tmp_path, monkeypatch):
+    training.train_and_evaluate(tiny_config(cache_dir, **{"train.num_epochs": 2}), tmp_path)
+    good = final_params(tmp_path)
+    real_step = training.train_step
+
+    def poisoned(state, batch, rng, **kwargs):
+        state, sums = real_step(state, batch, rng, **kwargs)
+        return state, {**sums, "loss": sums["loss"] * np.nan}
+
+    monkeypatch.setattr(training, "train_step", poisoned)
+    with pytest.raises(training.TrainingDiverged, match=r"non-finite in epoch 3 .* last good checkpoint is step"):
+        training.train_and_evaluate(tiny_config(cache_dir), tmp_path)
+    assert_trees_equal(final_params(tmp_path), good)
+
+
+def test_sigkill_during_a_save_resumes_from_the_last_complete_checkpoint(straight_run, cache_dir, tmp_path):
+    overrides = [f"--config.{k}={v}" for k, v in {**TINY, "data.cache_dir": cache_dir}.items()]
+    command = [sys.executable, "train.py", "--config", "configs/synthetic_t3.py", "--workdir", str(tmp_path), *overrides]
+    latest = tmp_path / "checkpoints" / "latest"
+    env = {**os.environ, "JAX_NUM_CPU_DEVICES": "2"}  # as in this test session, so the runs compare bit for bit
+    for _ in range(5):  # a save lasts milliseconds: retry until the kill lands inside one
+        process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        killed_mid_save, deadline = False, time.monotonic() + 120
+        while process.poll() is None and time.monotonic() < deadline:
+            partial = [p for p in latest.iterdir() if not p.name.isdigit()] if latest.is_dir() else []
+            if partial and any(p.name.isdigit() for p in latest.iterdir()):
+                os.kill(process.pid, signal.SIGKILL)
+                killed_mid_save = True
+                break
+            time.sleep(0.001)
+        process.wait()
+        if killed_mid_save:
+            break
+        subprocess.run(["rm", "-rf", str(tmp_path / "checkpoints"), str(tmp_path / "config.json")], check=True)
+    assert killed_mid_save, "never caught a save in progress"
+    complete = max(int(p.name) for p in latest.iterdir() if p.name.isdigit())
+    resumed = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert f"resumed from step {complete}" in resumed.stdout
+    assert_trees_equal(final_params(tmp_path), final_params(straight_run[0]))
