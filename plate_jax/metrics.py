@@ -16,7 +16,9 @@ def accuracy(pred_NxT: np.ndarray, gt_NxT: np.ndarray) -> float:
 
 
 def miou_per_sample(pred_NxT: np.ndarray, gt_NxT: np.ndarray) -> float:
-    ious = [len(set(p) & set(g)) / len(set(p) | set(g)) for p, g in zip(pred_NxT.tolist(), gt_NxT.tolist(), strict=True)]
+    ious = [
+        len(set(p) & set(g)) / len(set(p) | set(g)) for p, g in zip(pred_NxT.tolist(), gt_NxT.tolist(), strict=True)
+    ]
     return float(np.mean(ious))
 
 

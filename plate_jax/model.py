@@ -8,9 +8,9 @@ a time with an explicit key-value cache (a pytree in and out), so planning costs
 
 from __future__ import annotations
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import flax.linen as nn
 
 NEG_INF = -1e9  # a large finite number: masked logits stay NaN-free
 

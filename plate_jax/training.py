@@ -202,7 +202,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -
         prepare, unreplicate = (lambda b: device_split(b, num_devices)), (lambda s: jax.tree.map(lambda x: x[0], s))
     else:
         step_fn = jax.jit(train_step, donate_argnums=0)
-        prepare = unreplicate = lambda x: x  # noqa: E731
+        prepare = unreplicate = lambda x: x
 
     horizon, start_time, trained = config.data.horizon, time.perf_counter(), 0
     progress = tqdm(total=steps_per_epoch * config.train.num_epochs, initial=int(start_epoch * steps_per_epoch))
@@ -258,10 +258,12 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -
 
 
 def results_table(results: dict, horizon: int) -> str:
-    rows = ["| split | T | SR % | accuracy % | mIoU % (per sample) |", "| --- | --- | --- | --- | --- |"]
+    lines = [
+        f"greedy planning, best checkpoint (step {results['best_step']}, selected on validation SR):",
+        "| split | T | SR % | accuracy % | mIoU % (per sample) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for split in ("val", "test"):
-        r = results[split]
-        rows.append(f"| {split} | {horizon} | {100 * r['sr']:.2f} | {100 * r['accuracy']:.2f} | {100 * r['miou']:.2f} |")
-    return f"greedy planning, best checkpoint (step {results['best_step']}, selected on validation SR):\n" + "\n".join(
-        rows
-    )
+        sr, acc, miou = (100 * results[split][key] for key in ("sr", "accuracy", "miou"))
+        lines.append(f"| {split} | {horizon} | {sr:.2f} | {acc:.2f} | {miou:.2f} |")
+    return "\n".join(lines)

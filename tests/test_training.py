@@ -140,7 +140,15 @@ def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(cache_dir, tmp
 
 def test_sigkill_during_a_save_resumes_from_the_last_complete_checkpoint(straight_run, cache_dir, tmp_path):
     overrides = [f"--config.{k}={v}" for k, v in {**TINY, "data.cache_dir": cache_dir}.items()]
-    command = [sys.executable, "train.py", "--config", "configs/synthetic_t3.py", "--workdir", str(tmp_path), *overrides]
+    command = [
+        sys.executable,
+        "train.py",
+        "--config",
+        "configs/synthetic_t3.py",
+        "--workdir",
+        str(tmp_path),
+        *overrides,
+    ]
     latest = tmp_path / "checkpoints" / "latest"
     env = {**os.environ, "JAX_NUM_CPU_DEVICES": "2"}  # as in this test session, so the runs compare bit for bit
     for _ in range(5):  # a save lasts milliseconds: retry until the kill lands inside one
