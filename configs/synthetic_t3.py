@@ -2,7 +2,8 @@
 
     python train.py --config configs/synthetic_t3.py --workdir workdirs/synthetic_t3
 
-Expected on a 2-core CPU: see README "Results".
+Expected on a 2-core CPU: about 3.5 minutes; greedy planning on the test split SR 26.0 %, accuracy 54.0 %,
+per-sample mIoU 64.1 % (random 0.0 %, nearest-neighbour retrieval 2.5 % SR).
 """
 
 from plate_jax.config import base_config

@@ -2,7 +2,8 @@
 
     python train.py --config configs/synthetic_t4.py --workdir workdirs/synthetic_t4
 
-Expected on a 2-core CPU: see README "Results".
+Expected on a 2-core CPU: about 4.5 minutes; greedy planning on the test split SR 13.3 %, accuracy 43.2 %,
+per-sample mIoU 61.4 % (random 0.0 %, nearest-neighbour retrieval 1.4 % SR).
 """
 
 from plate_jax.config import base_config
