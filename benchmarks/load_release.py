@@ -1,9 +1,10 @@
 """Load time, peak memory and window counts of the real-annotation world: CrossTask's 2,750 annotated videos with
 generated 3200-d features (about 8.5 GB), under every split protocol, for T = 3 and 4.
 
-    python -m benchmarks.load_release [--shared ../shared] [--features data/crosstask_real_features]
+    python -m benchmarks.load_release [--shared ../shared] [--cache-dir data]
 
-Generates the features on first use. The measurement runs in a fresh process so its peak RSS is the loader's own.
+Generates the features on first use (the cache configs/real_annotations_t*.py use). The measurement runs in a fresh
+process so its peak RSS is the loader's own.
 Writes benchmarks/results/load_release.{json,md}.
 """
 
@@ -15,7 +16,7 @@ import resource
 import time
 from pathlib import Path
 
-from plate_jax.data import crosstask, synthetic
+from plate_jax.data import crosstask, generated_features, synthetic
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -81,15 +82,13 @@ def to_markdown(result: dict) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--shared", type=Path, default=Path("../shared"))
-    parser.add_argument("--features", type=Path, default=Path("data/crosstask_real_features"))
+    parser.add_argument("--cache-dir", type=Path, default=Path("data"))
     args = parser.parse_args()
-    generation_seconds = None
-    if not args.features.is_dir():
-        start = time.perf_counter()
-        synthetic.synthesize_features(args.shared, args.features, progress=True)
-        generation_seconds = time.perf_counter() - start
+    start = time.perf_counter()
+    features = generated_features(args.shared, synthetic.FeatureConfig(), args.cache_dir)
+    generation_seconds = time.perf_counter() - start
     with multiprocessing.get_context("spawn").Pool(1) as pool:
-        result = pool.apply(measure, (args.shared, args.features))
+        result = pool.apply(measure, (args.shared, features))
     result["generation_seconds"] = generation_seconds
     result["machine"] = f"{platform.processor() or platform.machine()}, {multiprocessing.cpu_count()} cores"
     RESULTS.mkdir(exist_ok=True)

@@ -38,12 +38,18 @@ class Checkpoints:
     def best_step(self) -> int | None:
         return self.best.best_step()
 
-    def restore(self, which: str, target, step: int | None = None):
-        """Restore into the structure of `target` (a state or its jax.ShapeDtypeStruct tree) from 'latest' or 'best'."""
-        manager = {"latest": self.latest, "best": self.best}[which]
-        step = step if step is not None else (manager.latest_step() if which == "latest" else manager.best_step())
+    def restore(self, which: str | int, target):
+        """Restore into the structure of `target` (a state or its jax.ShapeDtypeStruct tree): 'latest', 'best', or
+        a step kept in either."""
+        if isinstance(which, int):
+            manager = self.latest if which in self.latest.all_steps() else self.best
+            step = which if which in manager.all_steps() else None
+        else:
+            manager = {"latest": self.latest, "best": self.best}[which]
+            step = manager.latest_step() if which == "latest" else manager.best_step()
         if step is None:
-            raise FileNotFoundError(f"no {which} checkpoint in {manager.directory}")
+            kept = sorted({*self.latest.all_steps(), *self.best.all_steps()})
+            raise FileNotFoundError(f"no {which} checkpoint in {manager.directory.parent} (steps kept: {kept})")
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
         return manager.restore(step, args=ocp.args.StandardRestore(abstract))
 

@@ -15,6 +15,7 @@ def base_config() -> ml_collections.ConfigDict:
     c.data.source = "crosstask"  # crosstask: a release on disk; synthetic: the built-in procedural-video world
     c.data.root = ""  # crosstask: DATA_ROOT holding crosstask_release/ (and crosstask_features/)
     c.data.features_dir = ""  # crosstask: features folder when not DATA_ROOT/crosstask_features
+    c.data.annotations = ""  # synthetic: DATA_ROOT of a real release; its annotations get generated features
     c.data.cache_dir = "data"  # synthetic: worlds are generated here on first use
     c.data.world = dataclasses.asdict(synthetic.WorldConfig())  # synthetic: tasks, steps, videos, variation
     c.data.features = dataclasses.asdict(synthetic.FeatureConfig())  # synthetic: feature weights, gap, noise
@@ -29,6 +30,7 @@ def base_config() -> ml_collections.ConfigDict:
     c.data.test_file = ""  # file split: as train_file
 
     c.model = ml_collections.ConfigDict()
+    c.model.kind = "plate"  # plate: the Planning Transformer; ddn: the DDN-style MLP baseline (baselines.DDN)
     c.model.state_dim = 32  # L_s, the latent state size
     c.model.encoder_hidden = 64  # the encoder's hidden Dense layer
     c.model.encoder = "mlp"  # mlp for feature vectors, conv for images
@@ -37,6 +39,7 @@ def base_config() -> ml_collections.ConfigDict:
     c.model.num_heads = 8  # attention heads
     c.model.mlp_dim = 512  # hidden width of each block's MLP
     c.model.dropout = 0.1  # attention and residual dropout
+    c.model.ddn_hidden = 256  # ddn: hidden width of the policy and dynamics MLPs (two hidden layers each)
 
     c.loss = ml_collections.ConfigDict()
     c.loss.state_weight = 1.0  # weight of sum_t ||s_hat_{t+1} - s_{t+1}||_2
@@ -52,4 +55,14 @@ def base_config() -> ml_collections.ConfigDict:
     c.train.log_every = 50  # log training metrics every this many steps
     c.train.keep_checkpoints = 3  # latest checkpoints kept besides the best
     c.train.eval_batch_size = 1024  # planning batch for validation and test
+
+    c.eval = ml_collections.ConfigDict()
+    c.eval.beam_sizes = (1, 3, 5, 10)  # PlaTe is planned at each; the largest is the headline beam
+    c.eval.prior_weights = (0.25, 0.5, 1.0, 2.0)  # transition-prior weights tried; the best on validation SR is used
+    c.eval.max_discrepancies = (0.5, 1.0, 2.0, 4.0)  # discrepancy bounds (nats) tried; likewise chosen on validation
+    c.eval.ddn = True  # train (or resume) the DDN baseline with the same loop into WORKDIR/ddn and evaluate it
+    c.eval.miou_batch_size = 256  # batch of the per-batch mIoU (PlaTe's table; the number depends on it)
+    c.eval.num_resamples = 1000  # bootstrap resamples of test videos (windows of one video are drawn together)
+    c.eval.level = 0.95  # confidence level of the intervals
+    c.eval.num_examples = 6  # test samples in the qualitative figure
     return c

@@ -1,33 +1,95 @@
-"""Planning metrics on predicted and true plans [N, T] (protocols: ../shared/PRIOR_ART.md).
+"""Planning metrics on predicted and true plans [N, T] (protocols: ../shared/PRIOR_ART.md), with bootstrap intervals.
 
-SR: a plan counts only if every step is right. Accuracy: micro, over all N*T steps. mIoU: per sample, the set IoU of
-the predicted and the true actions of each plan, averaged (the headline; PDPP's "MIoU2").
+SR: a plan counts only if every step is right. Accuracy: micro, over all N*T steps. mIoU per sample: the set IoU of
+each plan's predicted and true actions, averaged (the headline; PDPP's "MIoU2"). mIoU per batch: one set IoU of all
+actions in each batch of consecutive samples (PlaTe's table; it grows as the batch shrinks, so its batch size is
+part of the number).
 """
+
+from __future__ import annotations
 
 import numpy as np
 
-
-def success_rate(pred_NxT: np.ndarray, gt_NxT: np.ndarray) -> float:
-    return float(np.mean(np.all(pred_NxT == gt_NxT, axis=1)))
+METRICS = ("sr", "accuracy", "miou", "miou_batch")
 
 
-def accuracy(pred_NxT: np.ndarray, gt_NxT: np.ndarray) -> float:
-    return float(np.mean(pred_NxT == gt_NxT))
-
-
-def miou_per_sample(pred_NxT: np.ndarray, gt_NxT: np.ndarray) -> float:
-    ious = [
-        len(set(p) & set(g)) / len(set(p) | set(g)) for p, g in zip(pred_NxT.tolist(), gt_NxT.tolist(), strict=True)
-    ]
-    return float(np.mean(ious))
-
-
-def plan_metrics(pred_NxT: np.ndarray, gt_NxT: np.ndarray) -> dict[str, float]:
+def _check(pred_NxT, gt_NxT) -> tuple[np.ndarray, np.ndarray]:
     pred_NxT, gt_NxT = np.asarray(pred_NxT), np.asarray(gt_NxT)
-    if pred_NxT.shape != gt_NxT.shape:
-        raise ValueError(f"predicted plans {pred_NxT.shape} and true plans {gt_NxT.shape} differ in shape")
+    if pred_NxT.shape != gt_NxT.shape or pred_NxT.ndim != 2:
+        raise ValueError(f"predicted plans {pred_NxT.shape} and true plans {gt_NxT.shape} must both be [N, T]")
+    return pred_NxT, gt_NxT
+
+
+def _set_iou(pred_NxT: np.ndarray, gt_NxT: np.ndarray, group_N: np.ndarray, num_groups: int) -> np.ndarray:
+    """Per group: |set(pred) & set(gt)| / |set(pred) | set(gt)| over the rows of that group."""
+    num_actions = int(max(pred_NxT.max(), gt_NxT.max())) + 1
+    pred_GxV = np.zeros((num_groups, num_actions), bool)
+    gt_GxV = np.zeros((num_groups, num_actions), bool)
+    pred_GxV[group_N[:, None], pred_NxT] = True
+    gt_GxV[group_N[:, None], gt_NxT] = True
+    return (pred_GxV & gt_GxV).sum(1) / (pred_GxV | gt_GxV).sum(1)
+
+
+def per_sample(pred_NxT, gt_NxT) -> dict[str, np.ndarray]:
+    """success, step accuracy and set IoU of every sample: [N] each; their means are SR, accuracy and mIoU."""
+    pred_NxT, gt_NxT = _check(pred_NxT, gt_NxT)
+    correct_NxT = pred_NxT == gt_NxT
+    n = len(pred_NxT)
     return {
-        "sr": success_rate(pred_NxT, gt_NxT),
-        "accuracy": accuracy(pred_NxT, gt_NxT),
-        "miou": miou_per_sample(pred_NxT, gt_NxT),
+        "sr": correct_NxT.all(1).astype(np.float64),
+        "accuracy": correct_NxT.mean(1),
+        "miou": _set_iou(pred_NxT, gt_NxT, np.arange(n), n),
     }
+
+
+def miou_per_batch(pred_NxT, gt_NxT, batch_size: int) -> float:
+    """The set IoU of each batch of `batch_size` consecutive samples (the last may be smaller), averaged with the
+    batches weighted by their sizes."""
+    pred_NxT, gt_NxT = _check(pred_NxT, gt_NxT)
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    batch_N = np.arange(len(pred_NxT)) // batch_size
+    num_batches = int(batch_N[-1]) + 1
+    return float(np.average(_set_iou(pred_NxT, gt_NxT, batch_N, num_batches), weights=np.bincount(batch_N)))
+
+
+def plan_metrics(pred_NxT, gt_NxT, *, batch_size: int | None = None) -> dict[str, float]:
+    """SR, accuracy, per-sample mIoU and, given a batch size, per-batch mIoU."""
+    result = {key: float(values.mean()) for key, values in per_sample(pred_NxT, gt_NxT).items()}
+    if batch_size is not None:
+        result["miou_batch"] = miou_per_batch(pred_NxT, gt_NxT, batch_size)
+    return result
+
+
+def resample_indices(n: int, *, groups=None, num_resamples: int = 1000, seed: int = 0) -> list[np.ndarray]:
+    """Bootstrap resamples of n samples. With groups [N] (e.g. the video of each window), whole groups are drawn
+    with replacement (a cluster bootstrap: windows of one video are not independent)."""
+    rng = np.random.default_rng(seed)
+    if groups is None:
+        return list(rng.integers(0, n, (num_resamples, n)))
+    groups = np.asarray(groups)
+    if groups.shape != (n,):
+        raise ValueError(f"groups must have one entry per sample, shape ({n},), got {groups.shape}")
+    order = np.argsort(groups, kind="stable")
+    members = np.split(order, np.flatnonzero(np.diff(groups[order])) + 1)
+    draws = rng.integers(0, len(members), (num_resamples, len(members)))
+    return [np.concatenate([members[g] for g in draw]) for draw in draws]
+
+
+def bootstrap(pred_NxT, gt_NxT, indices: list[np.ndarray], *, batch_size: int | None = None) -> dict[str, np.ndarray]:
+    """Every metric of plan_metrics on each resample: [R] per metric. Share `indices` across planners for paired
+    differences. Per-batch mIoU depends on which samples share a batch, so each resample keeps the original order
+    (its indices sorted) and batches hold neighbours, as in the point estimate."""
+    pred_NxT, gt_NxT = _check(pred_NxT, gt_NxT)
+    values = per_sample(pred_NxT, gt_NxT)
+    result = {key: np.array([v[idx].mean() for idx in indices]) for key, v in values.items()}
+    if batch_size is not None:
+        ordered = (np.sort(idx) for idx in indices)
+        result["miou_batch"] = np.array([miou_per_batch(pred_NxT[idx], gt_NxT[idx], batch_size) for idx in ordered])
+    return result
+
+
+def interval(values_R: np.ndarray, level: float = 0.95) -> tuple[float, float]:
+    """The percentile bootstrap interval."""
+    low, high = np.quantile(values_R, [(1 - level) / 2, (1 + level) / 2])
+    return float(low), float(high)

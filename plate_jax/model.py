@@ -52,6 +52,13 @@ class ImageStateEncoder(nn.Module):
         return _unit_scale(nn.Dense(self.state_dim)(x))
 
 
+def make_encoder(name: str, hidden: int, state_dim: int) -> nn.Module:
+    encoders = {"mlp": StateEncoder, "conv": ImageStateEncoder}
+    if name not in encoders:
+        raise ValueError(f"model.encoder must be one of {sorted(encoders)}, got {name!r}")
+    return encoders[name](hidden, state_dim)
+
+
 def _unit_scale(s_BxS: jax.Array) -> jax.Array:
     """States with zero mean and unit variance over their L_s entries: the state loss can neither shrink nor inflate
     them, so its value compares across runs and with a constant predictor's."""
@@ -115,10 +122,7 @@ class PlanningTransformer(nn.Module):
     def setup(self):
         if self.d_model % self.num_heads:
             raise ValueError(f"model.d_model={self.d_model} must be divisible by model.num_heads={self.num_heads}")
-        encoders = {"mlp": StateEncoder, "conv": ImageStateEncoder}
-        if self.encoder not in encoders:
-            raise ValueError(f"model.encoder must be one of {sorted(encoders)}, got {self.encoder!r}")
-        self.state_encoder = encoders[self.encoder](self.encoder_hidden, self.state_dim)
+        self.state_encoder = make_encoder(self.encoder, self.encoder_hidden, self.state_dim)
         self.token_proj = nn.Dense(self.d_model)
         self.pos_embed = self.param("pos_embed", nn.initializers.normal(0.02), (self.max_len, self.d_model))
         self.blocks = [Block(self.num_heads, self.mlp_dim, self.dropout) for _ in range(self.num_layers)]
@@ -153,10 +157,25 @@ class PlanningTransformer(nn.Module):
         x = self.final_norm(x)
         return self.state_head(x), self.action_head(x), (None if cache is None else new_cache)
 
+    def plan_start(self, obs_O, goal_O, num_beams: int, horizon: int):
+        """The planning interface (planning.py): s_1 = f(o_1, o_g) and an empty cache of `horizon` tokens per beam."""
+        if horizon > self.max_len:
+            raise ValueError(f"horizon {horizon} exceeds the model's max_len {self.max_len} (the trained T)")
+        return self.encode(obs_O[None, None], goal_O[None])[0, 0], init_cache(self, num_beams, horizon)
 
-def init_cache(model: PlanningTransformer, batch_size: int) -> Cache:
-    """An empty key-value cache for `batch_size` sequences of up to model.max_len tokens (zeros, never jnp.empty)."""
-    shape = (batch_size, model.max_len, model.num_heads, model.d_model // model.num_heads)
+    def plan_step(self, states_KxS, prev_actions_K, index, cache: Cache):
+        """One token per beam: the action logits and s_hat_{t+1} (the same whichever action is taken)."""
+        next_Kx1xS, logits_Kx1xV, cache = self.step(
+            states_KxS[:, None], prev_actions_K[:, None], index=index, cache=cache
+        )
+        next_KxVxS = jnp.broadcast_to(next_Kx1xS, (len(states_KxS), self.num_actions, self.state_dim))
+        return logits_Kx1xV[:, 0], next_KxVxS, cache
+
+
+def init_cache(model: PlanningTransformer, batch_size: int, length: int | None = None) -> Cache:
+    """An empty key-value cache for `batch_size` sequences of up to `length` (default max_len) tokens (zeros, never
+    jnp.empty)."""
+    shape = (batch_size, length or model.max_len, model.num_heads, model.d_model // model.num_heads)
     return [{"k": jnp.zeros(shape), "v": jnp.zeros(shape)} for _ in range(model.num_layers)]
 
 

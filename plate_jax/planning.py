@@ -1,46 +1,153 @@
-"""Planning with a trained PlanningTransformer: pure functions, jit- and vmap-able.
+"""Planning: beam search over action sequences, a pure function that composes with jit, vmap and scan.
 
-The search is written for one trajectory and vmapped over the batch. Each step feeds the predicted next state and the
-chosen action back in (the paper's Algorithm 1), one token at a time through the key-value cache.
+The search is written for one trajectory, with the K beams as the model's batch, and vmapped over trajectories. Each
+step asks the model for the next action's log-probabilities and the next state (the paper's Algorithm 1 feeds the
+predicted state and the chosen action back in), keeps the K best of the K*V candidates (`lax.top_k`) and gathers
+their parents' histories and model carries (the key-value cache: one token per step). beam_size = 1 is greedy.
+
+A planner model provides two methods, called through `model.apply`:
+    plan_start(obs_O, goal_O, num_beams, horizon) -> (state_S, carry)    # s_1 = f(o_1, o_g), a carry per beam
+    plan_step(states_KxS, prev_actions_K, index, carry) -> (logits_KxV, next_states_KxVxS, carry)
+prev action -1 is the start (BOS); next_states_KxVxS is the state after taking each action from each beam.
 """
 
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from plate_jax.model import PlanningTransformer, init_cache
+
+class Beams(NamedTuple):
+    """The K best plans of a trajectory, best first; a score of -inf marks a slot with no plan (fewer than K exist)."""
+
+    actions: jax.Array  # [..., K, T] int32
+    score: jax.Array  # [..., K] log_prob + prior_weight * sum_t log P(a_t | a_{t-1})
+    log_prob: jax.Array  # [..., K] the model's sum_t log p(a_t | s_<=t, a_<t)
+    states: jax.Array  # [..., K, T+1, S] s_1 = f(o_1, o_g), then the predicted s_hat_2..s_hat_{T+1}
 
 
 class Plan(NamedTuple):
+    """The best plan of each trajectory, and all K beams."""
+
     actions: jax.Array  # [B, T] int32
-    log_prob: jax.Array  # [B] sum of the chosen actions' log-probabilities
-    states: jax.Array  # [B, T+1, S]: s_1 = f(o_1, o_g), then the predicted s_hat_2..s_hat_{T+1}
+    score: jax.Array  # [B]
+    log_prob: jax.Array  # [B]
+    states: jax.Array  # [B, T+1, S]
+    beams: Beams  # [B, K, ...]
 
 
-@functools.partial(jax.jit, static_argnames=("model", "horizon"))
-def greedy_plan(model: PlanningTransformer, params, obs_start, obs_goal, *, horizon: int) -> Plan:
-    """The most likely action at each step, given the plan so far. obs_start, obs_goal: [B, *obs_shape]."""
-    if horizon > model.max_len:
-        raise ValueError(f"horizon {horizon} exceeds the model's max_len {model.max_len}")
+StepFn = Callable[[jax.Array, jax.Array, jax.Array, object], tuple[jax.Array, jax.Array, object]]
+
+
+def beam_search(
+    step_fn: StepFn,
+    state_S: jax.Array,
+    carry,
+    *,
+    horizon: int,
+    beam_size: int,
+    max_discrepancy: float | None = None,
+    log_prior: jax.Array | None = None,
+    prior_weight: float | jax.Array = 0.0,
+) -> Beams:
+    """Beam search for one trajectory. step_fn(states_KxS, prev_actions_K, index, carry) -> (logits_KxV,
+    next_states_KxVxS, carry) scores the next action of each beam; `carry` (any pytree, leading axis K) is gathered
+    along with the beams.
+
+    max_discrepancy: prune a candidate whose log-probability is more than this below its beam's best at that step (the
+    paper's discrepancy constraint; None: off). log_prior [V+1, V]: log P(a_t | a_{t-1}), the last row for t = 1,
+    added to the score with prior_weight.
+    """
+    k = beam_size
+    states_KxS = jnp.broadcast_to(state_S, (k, *state_S.shape))
+    history_KxT1xS = jnp.zeros((k, horizon + 1, *state_S.shape), state_S.dtype).at[:, 0].set(states_KxS)
+    init = (
+        states_KxS,
+        carry,
+        jnp.full((k,), -1, jnp.int32),  # previous actions
+        jnp.zeros((k, horizon), jnp.int32),  # action histories
+        history_KxT1xS,
+        jnp.zeros(k).at[1:].set(-jnp.inf),  # scores: one live beam at the start
+        jnp.zeros(k).at[1:].set(-jnp.inf),  # model log-probabilities
+    )
+
+    def step(loop, t):
+        states_KxS, carry, prev_K, actions_KxT, history_KxT1xS, score_K, log_prob_K = loop
+        logits_KxV, next_KxVxS, carry = step_fn(states_KxS, prev_K, t, carry)
+        log_probs_KxV = jax.nn.log_softmax(logits_KxV.astype(jnp.float32))
+        num_actions = log_probs_KxV.shape[-1]
+        candidates_KxV = score_K[:, None] + log_probs_KxV
+        if log_prior is not None:
+            candidates_KxV += prior_weight * log_prior[jnp.where(prev_K < 0, num_actions, prev_K)]
+        if max_discrepancy is not None:
+            gap_KxV = log_probs_KxV.max(-1, keepdims=True) - log_probs_KxV
+            candidates_KxV = jnp.where(gap_KxV > max_discrepancy, -jnp.inf, candidates_KxV)
+        score_K, flat_K = jax.lax.top_k(candidates_KxV.reshape(-1), k)
+        parent_K, action_K = flat_K // num_actions, (flat_K % num_actions).astype(jnp.int32)
+        step_log_prob_K = log_probs_KxV.reshape(-1)[flat_K]
+        log_prob_K = jnp.where(jnp.isfinite(score_K), log_prob_K[parent_K] + step_log_prob_K, -jnp.inf)
+        states_KxS = next_KxVxS.reshape(-1, next_KxVxS.shape[-1])[flat_K]
+        carry = jax.tree.map(lambda x: jnp.take(x, parent_K, axis=0), carry)
+        actions_KxT = actions_KxT[parent_K].at[:, t].set(action_K)
+        history_KxT1xS = history_KxT1xS[parent_K].at[:, t + 1].set(states_KxS)
+        return (states_KxS, carry, action_K, actions_KxT, history_KxT1xS, score_K, log_prob_K), None
+
+    loop, _ = jax.lax.scan(step, init, jnp.arange(horizon))
+    _, _, _, actions_KxT, history_KxT1xS, score_K, log_prob_K = loop
+    return Beams(actions_KxT, score_K, log_prob_K, history_KxT1xS)
+
+
+@functools.partial(jax.jit, static_argnames=("model", "horizon", "beam_size", "max_discrepancy"))
+def plan(
+    model,
+    params,
+    obs_start: jax.Array,
+    obs_goal: jax.Array,
+    *,
+    horizon: int,
+    beam_size: int = 1,
+    max_discrepancy: float | None = None,
+    log_prior: jax.Array | None = None,
+    prior_weight: float | jax.Array = 0.0,
+) -> Plan:
+    """Plan `horizon` actions from o_1 to o_g for each of a batch of trajectories: obs_start, obs_goal [B, *obs_shape].
+
+    model: a planner (PlanningTransformer or baselines.DDN; its fields are the model config), params its variables.
+    Callable inside another jit, vmap or scan. See `beam_search` for the search options.
+    """
 
     def one(obs_O, goal_O):
-        state_1xS = model.apply(params, obs_O[None, None], goal_O[None], method=model.encode)[:, 0]
+        state_S, carry = model.apply(params, obs_O, goal_O, beam_size, horizon, method="plan_start")
 
-        def step(carry, index):
-            state_1xS, prev_1, cache = carry
-            next_1x1xS, logits_1x1xV, cache = model.apply(
-                params, state_1xS[:, None], prev_1[:, None], index=index, cache=cache, method=model.step
-            )
-            log_probs_V = jax.nn.log_softmax(logits_1x1xV[0, 0])
-            action = jnp.argmax(log_probs_V).astype(jnp.int32)
-            return (next_1x1xS[:, 0], action[None], cache), (action, log_probs_V[action], next_1x1xS[0, 0])
+        def step_fn(states_KxS, prev_K, index, carry):
+            return model.apply(params, states_KxS, prev_K, index, carry, method="plan_step")
 
-        carry = (state_1xS, jnp.full((1,), -1, jnp.int32), init_cache(model, 1))
-        _, (actions_T, log_probs_T, states_TxS) = jax.lax.scan(step, carry, jnp.arange(horizon))
-        return Plan(actions_T, log_probs_T.sum(), jnp.concatenate([state_1xS, states_TxS]))
+        return beam_search(
+            step_fn,
+            state_S,
+            carry,
+            horizon=horizon,
+            beam_size=beam_size,
+            max_discrepancy=max_discrepancy,
+            log_prior=log_prior,
+            prior_weight=prior_weight,
+        )
 
-    return jax.vmap(one)(obs_start, obs_goal)
+    beams = jax.vmap(one)(obs_start, obs_goal)
+    return Plan(beams.actions[:, 0], beams.score[:, 0], beams.log_prob[:, 0], beams.states[:, 0], beams)
+
+
+def transition_log_prior(actions_NxT: np.ndarray, num_actions: int, smoothing: float = 1.0) -> np.ndarray:
+    """log P(a_t | a_{t-1}) [V+1, V] from training plans, add-`smoothing` estimates; the last row is P(a_1)."""
+    if smoothing <= 0:
+        raise ValueError(f"smoothing must be > 0 (a zero count would make a 0-weighted prior NaN), got {smoothing}")
+    actions_NxT = np.asarray(actions_NxT)
+    counts = np.full((num_actions + 1, num_actions), smoothing, np.float64)
+    np.add.at(counts, (np.full(len(actions_NxT), num_actions), actions_NxT[:, 0]), 1)
+    np.add.at(counts, (actions_NxT[:, :-1].ravel(), actions_NxT[:, 1:].ravel()), 1)
+    return np.log(counts / counts.sum(1, keepdims=True)).astype(np.float32)

@@ -23,12 +23,13 @@ from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
 from plate_jax import metrics as plan_metrics
+from plate_jax import planning
+from plate_jax.baselines import DDN
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
 from plate_jax.data.pipeline import Batch, PlanningSet, batches, device_split
 from plate_jax.losses import plate_loss
 from plate_jax.model import PlanningTransformer
-from plate_jax.planning import greedy_plan
 
 Metrics = dict[str, jax.Array]
 
@@ -48,8 +49,15 @@ class TrainState(train_state.TrainState):
     loss: LossWeights = struct.field(pytree_node=False, default=LossWeights())
 
 
-def make_model(config: ml_collections.ConfigDict, num_actions: int) -> PlanningTransformer:
-    return PlanningTransformer(num_actions=num_actions, max_len=config.data.horizon, **config.model)
+def make_model(config: ml_collections.ConfigDict, num_actions: int) -> PlanningTransformer | DDN:
+    """The planner config.model.kind names; both train with the same loss and plan with the same search."""
+    m = config.model
+    if m.kind == "ddn":
+        return DDN(num_actions, m.state_dim, m.encoder_hidden, m.encoder, m.ddn_hidden)
+    if m.kind != "plate":
+        raise ValueError(f"config.model.kind must be 'plate' or 'ddn', got {m.kind!r}")
+    fields = ("state_dim", "encoder_hidden", "encoder", "d_model", "num_layers", "num_heads", "mlp_dim", "dropout")
+    return PlanningTransformer(num_actions, config.data.horizon, **{name: m[name] for name in fields})
 
 
 def create_train_state(config, model: PlanningTransformer, obs_shape, obs_dtype, rng: jax.Array) -> TrainState:
@@ -125,7 +133,8 @@ def evaluate(state: TrainState, model: PlanningTransformer, data: PlanningSet, b
     for batch in batches(data, batch_size, seed=0, epoch=0, shuffle=False, drop_remainder=False):
         total = _add(total, eval_step(state, batch))
         obs = batch["obs"]
-        plans.append(greedy_plan(model, {"params": state.params}, obs[:, 0], obs[:, -1], horizon=data.horizon).actions)
+        greedy = planning.plan(model, {"params": state.params}, obs[:, 0], obs[:, -1], horizon=data.horizon)
+        plans.append(greedy.actions)
     result = normalise(total, data.horizon)
     result.update(plan_metrics.plan_metrics(np.concatenate(plans), data.actions))
     return result

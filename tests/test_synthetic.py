@@ -5,6 +5,7 @@ import filecmp
 import numpy as np
 import pytest
 
+from plate_jax import baselines
 from plate_jax.data import crosstask, synthetic
 
 SMALL = synthetic.WorldConfig(num_tasks=4, num_actions=16, videos_per_task=12, seed=5)
@@ -92,12 +93,6 @@ def endpoints(data):
     return data.obs[:, [0, -1]].reshape(len(data), -1)
 
 
-def nearest_neighbour_plans(train, test, features):
-    x_tr, x_te = features(train).astype(np.float64), features(test).astype(np.float64)
-    distances = (x_te**2).sum(1)[:, None] - 2 * x_te @ x_tr.T + (x_tr**2).sum(1)[None]
-    return train.actions[distances.argmin(1)]
-
-
 def success_rate(plans, test):
     return (plans == test.actions).all(1).mean()
 
@@ -107,7 +102,7 @@ def test_default_world_difficulty(default_world):
     release, train, test = default_world
     rng = np.random.default_rng(0)
     random_sr = success_rate(rng.integers(0, len(release.action_names), test.actions.shape), test)
-    retrieval_sr = success_rate(nearest_neighbour_plans(train, test, endpoints), test)
+    retrieval_sr = success_rate(baselines.retrieval_plans(train, test), test)
     # A linear read-out of each action from (o_1, o_g), fitted in closed form: no training loop, but learnable signal.
     x_tr, x_te = endpoints(train).astype(np.float64), endpoints(test).astype(np.float64)
     mean = x_tr.mean(0)

@@ -11,47 +11,19 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from tiny import TINY, tiny_config
 
 from plate_jax import training
 from plate_jax.checkpointing import Checkpoints
-from plate_jax.config import base_config
 from plate_jax.data import load_datasets
 from plate_jax.data.pipeline import batches, device_split
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = {
-    "data.source": "synthetic",
-    "data.world.num_tasks": 3,
-    "data.world.num_actions": 10,
-    "data.world.videos_per_task": 12,
-    "data.features.feature_dim": 16,
-    "model.d_model": 16,
-    "model.num_layers": 2,
-    "model.num_heads": 2,
-    "model.mlp_dim": 32,
-    "train.batch_size": 8,
-    "train.num_epochs": 4,
-    "train.eval_every": 2,
-    "train.log_every": 3,
-    "train.learning_rate": 1e-3,
-}
 
 
 @pytest.fixture(scope="module")
 def cache_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("worlds")
-
-
-def tiny_config(cache_dir, **overrides):
-    config = base_config()
-    for key, value in {**TINY, "data.cache_dir": str(cache_dir), **overrides}.items():
-        *path, leaf = key.split(".")
-        node = config
-        for name in path:
-            node = node[name]
-        node[leaf] = value
-    config.lock()
-    return config
 
 
 def final_params(workdir):

@@ -27,8 +27,13 @@ CROSSTASK_HELP = (
 
 
 def load_datasets(data) -> Datasets:
-    """The planning sets a `config.data` block describes: source crosstask (a release on disk) or synthetic."""
-    if data.source == "synthetic":
+    """The planning sets a `config.data` block describes: source crosstask (a release on disk) or synthetic (a
+    generated world, or generated features on the real annotations of `data.annotations`)."""
+    features_dir = data.features_dir or None
+    if data.source == "synthetic" and data.annotations:
+        root = Path(data.annotations)
+        features_dir = generated_features(root, synthetic.FeatureConfig(**data.features), Path(data.cache_dir))
+    elif data.source == "synthetic":
         root = synthetic_world(data)
     elif data.source == "crosstask":
         if not data.root:
@@ -36,7 +41,7 @@ def load_datasets(data) -> Datasets:
         root = Path(data.root)
     else:
         raise ValueError(f"config.data.source must be 'crosstask' or 'synthetic', got {data.source!r}")
-    release = crosstask.load_release(root, features_dir=data.features_dir or None, vocabulary=data.vocabulary)
+    release = crosstask.load_release(root, features_dir=features_dir, vocabulary=data.vocabulary)
     split = crosstask.make_split(
         release,
         data.split,
@@ -66,3 +71,15 @@ def synthetic_world(data) -> Path:
         print(f"generating the synthetic world into {root} (first use)")
         synthetic.generate_world(root, world, features)
     return root
+
+
+def generated_features(annotations_root: Path, features: synthetic.FeatureConfig, cache_dir: Path) -> Path:
+    """Generated features for every annotated video of a release (real steps, generated looks), cached on first use."""
+    key = json.dumps([str(annotations_root.resolve()), dataclasses.asdict(features)], sort_keys=True)
+    out = cache_dir / f"features-{hashlib.sha256(key.encode()).hexdigest()[:12]}"
+    if not out.exists():
+        print(f"generating features for the annotations in {annotations_root} into {out} (first use)")
+        tmp = out.with_name(out.name + ".tmp")
+        synthetic.synthesize_features(annotations_root, tmp, features, progress=True)
+        tmp.rename(out)
+    return out

@@ -1,0 +1,21 @@
+"""PlaTe on the real-annotation world, T = 4: CrossTask's 2,750 annotated videos (real steps, orders and timings from
+../shared/crosstask_release) with generated 3200-d features, the paper's random 70/30 split.
+
+    python train.py --config configs/real_annotations_t4.py --workdir workdirs/real_annotations_t4
+    python evaluate.py --config configs/real_annotations_t4.py --workdir workdirs/real_annotations_t4
+
+The features (8.5 GB) are generated into data/ on first use (about a minute). Expected numbers: README, "Results".
+"""
+
+from plate_jax.config import base_config
+
+
+def get_config():
+    config = base_config()
+    config.data.source = "synthetic"
+    config.data.annotations = "../shared"
+    config.data.horizon = 4
+    config.train.num_epochs = 40  # about 6,000 steps at batch 64, as many as the synthetic configs take
+    config.train.learning_rate = 1e-3
+    config.train.eval_every = 5
+    return config

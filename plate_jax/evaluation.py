@@ -1,0 +1,192 @@
+"""evaluate(config, workdir): every planner on the test split with bootstrap intervals -> results.json, results.md.
+
+PlaTe is planned at each beam size, with the paper's discrepancy constraint and with a transition prior (their
+settings chosen on validation SR at the largest beam, never on test), beside the baselines: DDN (trained by the same
+loop into WORKDIR/ddn), retrieval, the most frequent training T-gram, and random. Intervals come from a bootstrap
+over test videos; comparisons are paired (the same resamples for both planners).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+
+from plate_jax import baselines, figures, metrics, planning
+from plate_jax.checkpointing import Checkpoints
+from plate_jax.data import load_datasets
+from plate_jax.data.pipeline import PlanningSet
+from plate_jax.training import TrainState, create_train_state, make_model, train_and_evaluate
+
+LABELS = {"sr": "SR %", "accuracy": "accuracy %", "miou": "mIoU % (per sample)"}
+
+
+def plan_set(model, params, data: PlanningSet, *, batch_size: int, **options) -> np.ndarray:
+    """The best plan [N, T] for every window of a planning set, in batches padded to one compiled shape."""
+    plans = []
+    for start in range(0, len(data), batch_size):
+        obs = data.obs[start : start + batch_size]
+        padded = np.concatenate([obs, np.repeat(obs[-1:], batch_size - len(obs), 0)]) if len(data) > batch_size else obs
+        result = planning.plan(model, params, padded[:, 0], padded[:, -1], horizon=data.horizon, **options)
+        plans.append(np.asarray(result.actions)[: len(obs)])
+    return np.concatenate(plans)
+
+
+def check_workdir(config: ml_collections.ConfigDict, workdir: Path) -> None:
+    """The workdir exists and was trained with this config's model (the checkpoint's shapes)."""
+    path = workdir / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found: {workdir} holds no training run (train first with train.py)")
+    saved = json.loads(path.read_text())
+    current = json.loads(config.to_json())
+    fields = [("model", key) for key in current["model"]] + [("data", "horizon")]
+    differ = [f"config.{a}.{b}={current[a][b]!r} but {path} has {saved[a].get(b)!r}" for a, b in fields
+              if saved[a].get(b) != current[a][b]]  # fmt: skip
+    if differ:
+        raise ValueError("the config does not match the checkpoint's model: " + "; ".join(differ))
+
+
+def restore(config, model, data: PlanningSet, workdir: Path, checkpoint: str | int) -> tuple[TrainState, int]:
+    """The train state of `checkpoint` ('best', 'latest' or a step) in workdir, and its step."""
+    check_workdir(config, workdir)
+    target = create_train_state(config, model, data.obs_shape, data.obs.dtype, jax.random.key(0))
+    checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
+    try:
+        state = checkpoints.restore(checkpoint, target)
+    except ValueError as error:  # Orbax: a leaf's shape or the tree differs
+        raise ValueError(
+            f"the checkpoint in {workdir / 'checkpoints'} does not fit this config's model: {error}"
+        ) from error
+    finally:
+        checkpoints.close()
+    return state, int(state.step)
+
+
+def train_ddn(config: ml_collections.ConfigDict, workdir: Path) -> tuple[baselines.DDN, dict, int]:
+    """The DDN baseline on the same data, trained (or resumed) by train_and_evaluate into workdir."""
+    ddn_config = ml_collections.ConfigDict(config.to_dict())
+    ddn_config.model.kind = "ddn"
+    ddn_config.eval.ddn = False
+    if not (workdir / "results.json").exists():
+        print(f"training the DDN baseline into {workdir}")
+        train_and_evaluate(ddn_config, workdir)
+    data = load_datasets(ddn_config.data)
+    model = make_model(ddn_config, data.train.num_actions)
+    state, step = restore(ddn_config, model, data.train, workdir, "best")
+    return model, {"params": state.params}, step
+
+
+def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint: str | int = "best") -> dict:
+    workdir = Path(workdir)
+    check_workdir(config, workdir)
+    data = load_datasets(config.data)
+    train, val, test = data.train, data.val, data.test
+    model = make_model(config, train.num_actions)
+    state, step = restore(config, model, train, workdir, checkpoint)
+    e, params = config.eval, {"params": state.params}
+    run = lambda m, p, d, **options: plan_set(m, p, d, batch_size=config.train.eval_batch_size, **options)  # noqa: E731
+    prior = jnp.asarray(planning.transition_log_prior(train.actions, train.num_actions))
+    k = max(e.beam_sizes)
+
+    def val_sr(**options) -> float:
+        return metrics.plan_metrics(run(model, params, val, beam_size=k, **options), val.actions)["sr"]
+
+    weight = max(sorted(e.prior_weights), key=lambda w: val_sr(log_prior=prior, prior_weight=w))
+    # ties go to the weakest intervention: the smallest weight, the loosest bound
+    bound = max(sorted(e.max_discrepancies, reverse=True), key=lambda d: val_sr(max_discrepancy=d))
+    with_prior = {"log_prior": prior, "prior_weight": weight}
+
+    plans, headline = {}, f"PlaTe, beam {k}, discrepancy <= {bound}"
+    for size in sorted(e.beam_sizes):
+        name = "PlaTe, greedy" if size == 1 else f"PlaTe, beam {size}"
+        plans[name] = run(model, params, test, beam_size=size)
+        plans[f"{name} + prior"] = run(model, params, test, beam_size=size, **with_prior)
+    plans[headline] = run(model, params, test, beam_size=k, max_discrepancy=bound)
+    plans[f"{headline} + prior"] = run(model, params, test, beam_size=k, max_discrepancy=bound, **with_prior)
+    comparisons = [
+        (headline, "PlaTe, greedy"),
+        (f"PlaTe, beam {k}", "PlaTe, greedy"),
+        (headline, f"PlaTe, beam {k}"),
+        (f"PlaTe, beam {k} + prior", f"PlaTe, beam {k}"),
+    ]
+    ddn_step = None
+    if e.ddn:
+        ddn_model, ddn_params, ddn_step = train_ddn(config, workdir / "ddn")
+        plans["DDN, greedy"] = run(ddn_model, ddn_params, test, beam_size=1)
+        plans[f"DDN, beam {k}"] = run(ddn_model, ddn_params, test, beam_size=k)
+        comparisons += [(headline, f"DDN, beam {k}"), ("PlaTe, greedy", "DDN, greedy")]
+    plans["Retrieval (RB)"] = baselines.retrieval_plans(train, test)
+    plans["Most frequent T-gram"] = baselines.most_frequent_plans(train, test)
+    plans["Most frequent T-gram of the true task (oracle)"] = baselines.most_frequent_plans(train, test, by_task=True)
+    plans["Random"] = baselines.random_plans(train, test, seed=config.seed)
+
+    indices = metrics.resample_indices(len(test), groups=test.video, num_resamples=e.num_resamples, seed=config.seed)
+    batch = e.miou_batch_size
+    points = {name: metrics.plan_metrics(pred, test.actions, batch_size=batch) for name, pred in plans.items()}
+    samples = {name: metrics.bootstrap(pred, test.actions, indices, batch_size=batch) for name, pred in plans.items()}
+    methods, differences = [], []
+    for name in plans:
+        row = {"method": name}
+        for key in metrics.METRICS:
+            row[key], row[f"{key}_interval"] = points[name][key], metrics.interval(samples[name][key], e.level)
+        methods.append(row)
+    for a, b in comparisons:
+        row = {"method": a, "baseline": b}
+        for key in metrics.METRICS:
+            row[key] = points[a][key] - points[b][key]
+            row[f"{key}_interval"] = metrics.interval(samples[a][key] - samples[b][key], e.level)
+        differences.append(row)
+
+    results = {
+        "checkpoint": {"which": checkpoint, "step": step, "ddn_best_step": ddn_step},
+        "horizon": test.horizon,
+        "test_windows": len(test),
+        "test_videos": len(np.unique(test.video)),
+        "miou_batch_size": batch,
+        "level": e.level,
+        "num_resamples": e.num_resamples,
+        "chosen_on_validation": {"beam_size": k, "prior_weight": weight, "max_discrepancy": bound},
+        "methods": methods,
+        "comparisons": differences,
+    }
+    (workdir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    table = results_markdown(results)
+    (workdir / "results.md").write_text(table)
+    print(table)
+    written = figures.write_all(workdir, test, plans[headline], headline, e.num_examples)
+    if written:
+        print("figures: " + ", ".join(str(path) for path in written))
+    return results
+
+
+def _cell(row: dict, key: str, signed: bool = False) -> str:
+    low, high = row[f"{key}_interval"]
+    fmt = "{:+.2f}" if signed else "{:.2f}"
+    return f"{fmt.format(100 * row[key])} [{fmt.format(100 * low)}, {fmt.format(100 * high)}]"
+
+
+def results_markdown(results: dict) -> str:
+    t, batch, level = results["horizon"], results["miou_batch_size"], round(100 * results["level"])
+    chosen = results["chosen_on_validation"]
+    head = [*LABELS.values(), f"mIoU % (per batch of {batch})"]
+    lines = [
+        f"Test split: {results['test_windows']} windows of {results['test_videos']} videos, checkpoint step "
+        f"{results['checkpoint']['step']}. Each cell: value [{level}% bootstrap interval over videos].",
+        f"Chosen on validation SR at beam {chosen['beam_size']}: prior weight {chosen['prior_weight']}, "
+        f"discrepancy bound {chosen['max_discrepancy']} nats.",
+        "",
+        "| method | T | " + " | ".join(head) + " |",
+        "| --- | --- | " + " | ".join("---" for _ in head) + " |",
+    ]
+    for row in results["methods"]:
+        lines.append(f"| {row['method']} | {t} | " + " | ".join(_cell(row, key) for key in metrics.METRICS) + " |")
+    lines += ["", "Paired differences (percentage points):", "", "| method | minus | " + " | ".join(head) + " |",
+              "| --- | --- | " + " | ".join("---" for _ in head) + " |"]  # fmt: skip
+    for row in results["comparisons"]:
+        cells = " | ".join(_cell(row, key, signed=True) for key in metrics.METRICS)
+        lines.append(f"| {row['method']} | {row['baseline']} | {cells} |")
+    return "\n".join(lines) + "\n"

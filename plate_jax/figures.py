@@ -1,0 +1,72 @@
+"""Figures for a workdir (matplotlib: the optional `viz` extra): training curves and planned-vs-true steps."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from plate_jax.data.pipeline import PlanningSet
+
+
+def write_all(workdir: Path, test: PlanningSet, plans_NxT: np.ndarray, planner: str, num_examples: int) -> list[Path]:
+    """WORKDIR/figures/{training_curves,plans}.png; without matplotlib, says how to get it and writes nothing."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+    except ImportError:
+        print("figures skipped: matplotlib is not installed (pip install 'plate-jax[viz]')")
+        return []
+    out = workdir / "figures"
+    out.mkdir(exist_ok=True)
+    paths = [training_curves(workdir / "metrics.jsonl", out / "training_curves.png")]
+    paths.append(plans_figure(test, plans_NxT, planner, num_examples, out / "plans.png"))
+    return paths
+
+
+def training_curves(metrics_path: Path, out: Path) -> Path:
+    """Training loss and validation SR / mIoU against the step, from metrics.jsonl."""
+    import matplotlib.pyplot as plt
+
+    records = [json.loads(line) for line in metrics_path.read_text().splitlines()]
+    train = [r for r in records if r["split"] == "train"]
+    val = [r for r in records if r["split"] == "val"]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.5))
+    for key, label in (("loss", "total"), ("cross_entropy", "action cross-entropy"), ("state_error", "state error")):
+        left.plot([r["step"] for r in train], [r[key] for r in train], label=label)
+    left.set(xlabel="step", ylabel="training loss (per sample)", title="training")
+    left.legend()
+    for key, label in (("sr", "SR"), ("accuracy", "accuracy"), ("miou", "mIoU (per sample)")):
+        right.plot([r["step"] for r in val], [100 * r[key] for r in val], marker="o", label=label)
+    right.set(xlabel="step", ylabel="%", title="validation, greedy planning")
+    right.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def plans_figure(test: PlanningSet, plans_NxT: np.ndarray, planner: str, num_examples: int, out: Path) -> Path:
+    """As the paper's Fig. 3: for test samples spread over the split, the true and the planned step names side by
+    side, planned steps green where right and red where wrong."""
+    import matplotlib.pyplot as plt
+
+    picks = np.linspace(0, len(test) - 1, num_examples).round().astype(int)
+    horizon = test.horizon
+    fig, ax = plt.subplots(figsize=(3.2 * horizon + 2, 1.2 * num_examples + 0.6))
+    ax.set(xlim=(0, horizon + 1), ylim=(0, 2 * num_examples), title=f"test samples: true (top) and {planner}")
+    ax.axis("off")
+    for row, i in enumerate(picks):
+        y = 2 * (num_examples - row) - 0.6
+        ax.text(0, y, f"{test.task_names[test.task[i]]}\n({test.video_names[test.video[i]]})", fontsize=7, va="center")
+        for t in range(horizon):
+            true, planned = test.actions[i, t], plans_NxT[i, t]
+            ax.text(t + 1, y + 0.35, test.action_names[true], fontsize=7, va="center")
+            colour = "tab:green" if true == planned else "tab:red"
+            ax.text(t + 1, y - 0.35, test.action_names[planned], fontsize=7, va="center", color=colour)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out

@@ -1,0 +1,85 @@
+"""evaluate(config, workdir) on a tiny trained run: its rows agree with training's own numbers; errors are clear."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from tiny import tiny_config
+
+from plate_jax import evaluation, training
+
+ROOT = Path(__file__).resolve().parents[1]
+EVAL = {
+    "eval.beam_sizes": (1, 3),
+    "eval.prior_weights": (0.5, 1.0),
+    "eval.max_discrepancies": (1.0, 3.0),
+    "eval.num_resamples": 200,
+    "eval.miou_batch_size": 16,
+    "eval.num_examples": 3,
+}
+
+
+@pytest.fixture(scope="module")
+def evaluated(tmp_path_factory):
+    cache_dir, workdir = tmp_path_factory.mktemp("worlds"), tmp_path_factory.mktemp("run")
+    config = tiny_config(cache_dir, **EVAL)
+    trained = training.train_and_evaluate(config, workdir)
+    return config, workdir, trained, evaluation.evaluate(config, workdir)
+
+
+def test_rows_agree_with_the_training_runs_own_test_metrics(evaluated):
+    _, workdir, trained, results = evaluated
+    rows = {row["method"]: row for row in results["methods"]}
+    ddn = json.loads((workdir / "ddn" / "results.json").read_text())  # trained by the same loop
+    for name, reference in (("PlaTe, greedy", trained["test"]), ("DDN, greedy", ddn["test"])):
+        for key in ("sr", "accuracy", "miou"):
+            assert rows[name][key] == pytest.approx(reference[key])
+    assert results["checkpoint"]["step"] == trained["best_step"]
+    assert {"PlaTe, beam 3", "PlaTe, beam 3 + prior", "DDN, beam 3", "Retrieval (RB)", "Random"} <= set(rows)
+    for row in results["methods"]:
+        for key in ("sr", "accuracy", "miou", "miou_batch"):
+            low, high = row[f"{key}_interval"]
+            assert low <= row[key] + 1e-9 and row[key] <= high + 1e-9, (row["method"], key)
+
+
+def test_comparisons_are_differences_of_the_rows(evaluated):
+    _, _, _, results = evaluated
+    rows = {row["method"]: row for row in results["methods"]}
+    assert results["comparisons"]
+    for comparison in results["comparisons"]:
+        a, b = rows[comparison["method"]], rows[comparison["baseline"]]
+        for key in ("sr", "accuracy", "miou", "miou_batch"):
+            assert comparison[key] == pytest.approx(a[key] - b[key])
+
+
+def test_settings_are_chosen_on_validation_and_the_outputs_are_written(evaluated):
+    _, workdir, _, results = evaluated
+    chosen = results["chosen_on_validation"]
+    assert chosen["beam_size"] == 3 and chosen["prior_weight"] in (0.5, 1.0) and chosen["max_discrepancy"] in (1.0, 3.0)
+    table = (workdir / "results.md").read_text()
+    assert f"| PlaTe, beam 3, discrepancy <= {chosen['max_discrepancy']} | 3 |" in table
+    assert "per batch of 16" in table
+    assert json.loads((workdir / "results.json").read_text()) == json.loads(json.dumps(results))
+    for name in ("training_curves.png", "plans.png"):
+        assert (workdir / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_config_that_does_not_match_the_checkpoint_is_refused(evaluated):
+    config, workdir, _, _ = evaluated
+    with pytest.raises(ValueError, match=r"config.model.num_layers=3 but .*config.json has 2"):
+        evaluation.evaluate(tiny_config(config.data.cache_dir, **EVAL, **{"model.num_layers": 3}), workdir)
+    # a different world has another vocabulary: the action head's shape differs
+    other = tiny_config(config.data.cache_dir, **EVAL, **{"data.world.num_actions": 12})
+    with pytest.raises(ValueError, match="does not fit this config's model"):
+        evaluation.evaluate(other, workdir)
+
+
+def test_missing_checkpoints_and_workdirs_are_clear_errors(evaluated, tmp_path):
+    config, workdir, _, _ = evaluated
+    with pytest.raises(FileNotFoundError, match=r"no 7 checkpoint .*steps kept: \["):
+        evaluation.evaluate(config, workdir, checkpoint=7)
+    command = [sys.executable, "evaluate.py", "--config", "configs/synthetic_t3.py", "--workdir", str(tmp_path / "no")]
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1 and "holds no training run (train first with train.py)" in result.stderr

@@ -1,0 +1,59 @@
+"""Metrics on hand-computed examples, and the bootstrap intervals' coverage of a known binomial."""
+
+import numpy as np
+import pytest
+
+from plate_jax import metrics
+
+
+def test_hand_computed_example_where_per_batch_and_per_sample_miou_differ():
+    pred, gt = [[1, 2, 3], [1, 1, 2]], [[1, 2, 3], [2, 1, 3]]
+    # sample 1: right at one step of three; its action sets {1, 2} and {1, 2, 3} overlap in 2 of 3.
+    result = metrics.plan_metrics(pred, gt, batch_size=2)
+    assert result["sr"] == 0.5
+    assert result["accuracy"] == pytest.approx(4 / 6)
+    assert result["miou"] == pytest.approx((1 + 2 / 3) / 2)
+    assert result["miou_batch"] == 1.0  # one batch: {1, 2, 3} against {1, 2, 3}
+    assert metrics.miou_per_batch(pred, gt, 1) == pytest.approx(result["miou"])
+
+
+def test_per_batch_miou_weights_a_short_last_batch_by_its_size():
+    pred, gt = [[0, 0], [1, 1], [2, 2]], [[0, 1], [1, 0], [3, 3]]
+    assert metrics.miou_per_batch(pred, gt, 2) == pytest.approx(2 / 3)  # batch {0,1} vs {0,1}: 1; {2} vs {3}: 0
+    assert metrics.plan_metrics(pred, gt)["miou"] == pytest.approx((1 / 2 + 1 / 2 + 0) / 3)
+    assert "miou_batch" not in metrics.plan_metrics(pred, gt)
+
+
+def test_shape_mismatch_is_a_clear_error():
+    with pytest.raises(ValueError, match=r"must both be \[N, T\]"):
+        metrics.plan_metrics([[1, 2]], [[1, 2, 3]])
+
+
+def test_bootstrap_interval_matches_the_binomial_standard_error():
+    rng = np.random.default_rng(0)
+    gt = rng.integers(0, 5, (400, 3))
+    pred = np.where(rng.random(400)[:, None] < 0.5, gt, (gt + 1) % 5)  # about half the plans exactly right
+    sr = metrics.plan_metrics(pred, gt)["sr"]
+    values = metrics.bootstrap(pred, gt, metrics.resample_indices(400, num_resamples=2000), batch_size=32)
+    low, high = metrics.interval(values["sr"])
+    assert low < sr < high
+    assert high - low == pytest.approx(2 * 1.96 * np.sqrt(sr * (1 - sr) / 400), rel=0.15)
+    assert set(values) == set(metrics.METRICS)
+
+
+def test_cluster_bootstrap_draws_whole_groups():
+    groups = np.repeat([7, 3, 9], [2, 3, 4])[np.random.default_rng(1).permutation(9)]
+    for idx in metrics.resample_indices(9, groups=groups, num_resamples=50):
+        drawn, counts = np.unique(groups[idx], return_counts=True)
+        sizes = dict(zip([3, 7, 9], [3, 2, 4], strict=True))
+        assert all(count % sizes[g] == 0 for g, count in zip(drawn.tolist(), counts.tolist(), strict=True))
+        assert len(np.unique(idx)) == sum(sizes[g] for g in drawn.tolist())  # every member of a drawn group
+
+
+def test_paired_resamples_give_a_zero_difference_for_equal_planners():
+    gt = np.arange(30).reshape(10, 3) % 4
+    pred = gt.copy()
+    pred[::3, 0] += 1
+    indices = metrics.resample_indices(10, num_resamples=100, seed=3)
+    a, b = (metrics.bootstrap(p, gt, indices)["accuracy"] for p in (pred, pred.copy()))
+    assert metrics.interval(a - b) == (0.0, 0.0)
