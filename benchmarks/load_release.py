@@ -9,16 +9,13 @@ Writes benchmarks/results/load_release.{json,md}.
 """
 
 import argparse
-import json
 import multiprocessing
-import platform
 import resource
 import time
 from pathlib import Path
 
+from benchmarks.common import machine, write_results
 from plate_jax.data import crosstask, generated_features, synthetic
-
-RESULTS = Path(__file__).parent / "results"
 
 
 def measure(shared: Path, features: Path) -> dict:
@@ -90,11 +87,8 @@ def main() -> None:
     with multiprocessing.get_context("spawn").Pool(1) as pool:
         result = pool.apply(measure, (args.shared, features))
     result["generation_seconds"] = generation_seconds
-    result["machine"] = f"{platform.processor() or platform.machine()}, {multiprocessing.cpu_count()} cores"
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "load_release.json").write_text(json.dumps(result, indent=2) + "\n")
-    (RESULTS / "load_release.md").write_text(to_markdown(result))
-    print(to_markdown(result))
+    result["machine"] = machine()
+    write_results("load_release", result, to_markdown(result))
 
 
 if __name__ == "__main__":

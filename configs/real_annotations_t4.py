@@ -4,7 +4,9 @@
     python train.py --config configs/real_annotations_t4.py --workdir workdirs/real_annotations_t4
     python evaluate.py --config configs/real_annotations_t4.py --workdir workdirs/real_annotations_t4
 
-The features (8.5 GB) are generated into data/ on first use (about a minute). Expected numbers: README, "Results".
+The features (8.5 GB) are generated into data/ on first use (about a minute). Expected on a 2-core CPU: training
+about 8 minutes, evaluation about 4 (DDN's training included). Test SR: PlaTe greedy 5.8 %, beam 10 5.8 %,
+beam 10 + prior 6.5 %; DDN (beam 10) 3.3 %, retrieval 0.3 %, random 0.0 %.
 """
 
 from plate_jax.config import base_config

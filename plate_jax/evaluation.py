@@ -71,7 +71,7 @@ def train_ddn(config: ml_collections.ConfigDict, workdir: Path) -> tuple[baselin
     ddn_config = ml_collections.ConfigDict(config.to_dict())
     ddn_config.model.kind = "ddn"
     ddn_config.eval.ddn = False
-    if not (workdir / "results.json").exists():
+    if not (workdir / "train_results.json").exists():
         print(f"training the DDN baseline into {workdir}")
         train_and_evaluate(ddn_config, workdir)
     data = load_datasets(ddn_config.data)
@@ -95,9 +95,14 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
     def val_sr(**options) -> float:
         return metrics.plan_metrics(run(model, params, val, beam_size=k, **options), val.actions)["sr"]
 
-    weight = max(sorted(e.prior_weights), key=lambda w: val_sr(log_prior=prior, prior_weight=w))
+    sweep = {
+        "none": val_sr(),
+        "prior_weight": {w: val_sr(log_prior=prior, prior_weight=w) for w in sorted(e.prior_weights)},
+        "max_discrepancy": {d: val_sr(max_discrepancy=d) for d in sorted(e.max_discrepancies, reverse=True)},
+    }
     # ties go to the weakest intervention: the smallest weight, the loosest bound
-    bound = max(sorted(e.max_discrepancies, reverse=True), key=lambda d: val_sr(max_discrepancy=d))
+    weight = max(sweep["prior_weight"], key=sweep["prior_weight"].get)
+    bound = max(sweep["max_discrepancy"], key=sweep["max_discrepancy"].get)
     with_prior = {"log_prior": prior, "prior_weight": weight}
 
     plans, headline = {}, f"PlaTe, beam {k}, discrepancy <= {bound}"
@@ -112,6 +117,7 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
         (f"PlaTe, beam {k}", "PlaTe, greedy"),
         (headline, f"PlaTe, beam {k}"),
         (f"PlaTe, beam {k} + prior", f"PlaTe, beam {k}"),
+        (f"PlaTe, beam {k} + prior", "PlaTe, greedy"),
     ]
     ddn_step = None
     if e.ddn:
@@ -127,12 +133,17 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
     indices = metrics.resample_indices(len(test), groups=test.video, num_resamples=e.num_resamples, seed=config.seed)
     batch = e.miou_batch_size
     points = {name: metrics.plan_metrics(pred, test.actions, batch_size=batch) for name, pred in plans.items()}
-    samples = {name: metrics.bootstrap(pred, test.actions, indices, batch_size=batch) for name, pred in plans.items()}
+    samples = {
+        name: metrics.bootstrap(pred, test.actions, indices, batch_size=batch, seed=config.seed)
+        for name, pred in plans.items()
+    }
     methods, differences = [], []
     for name in plans:
         row = {"method": name}
         for key in metrics.METRICS:
             row[key], row[f"{key}_interval"] = points[name][key], metrics.interval(samples[name][key], e.level)
+        if name.startswith("PlaTe"):
+            row["differs_from_greedy"] = float(np.mean((plans[name] != plans["PlaTe, greedy"]).any(1)))
         methods.append(row)
     for a, b in comparisons:
         row = {"method": a, "baseline": b}
@@ -150,6 +161,9 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
         "level": e.level,
         "num_resamples": e.num_resamples,
         "chosen_on_validation": {"beam_size": k, "prior_weight": weight, "max_discrepancy": bound},
+        "validation_sr": {
+            key: value if key == "none" else [[x, sr] for x, sr in value.items()] for key, value in sweep.items()
+        },
         "methods": methods,
         "comparisons": differences,
     }
@@ -169,15 +183,23 @@ def _cell(row: dict, key: str, signed: bool = False) -> str:
     return f"{fmt.format(100 * row[key])} [{fmt.format(100 * low)}, {fmt.format(100 * high)}]"
 
 
+def _sweep(validation_sr: dict) -> str:
+    weights = ", ".join(f"{w}: {100 * sr:.2f}" for w, sr in validation_sr["prior_weight"])
+    bounds = ", ".join(f"{d}: {100 * sr:.2f}" for d, sr in validation_sr["max_discrepancy"])
+    return f"plain {100 * validation_sr['none']:.2f}; by prior weight {weights}; by discrepancy bound {bounds}"
+
+
 def results_markdown(results: dict) -> str:
     t, batch, level = results["horizon"], results["miou_batch_size"], round(100 * results["level"])
     chosen = results["chosen_on_validation"]
     head = [*LABELS.values(), f"mIoU % (per batch of {batch})"]
     lines = [
         f"Test split: {results['test_windows']} windows of {results['test_videos']} videos, checkpoint step "
-        f"{results['checkpoint']['step']}. Each cell: value [{level}% bootstrap interval over videos].",
+        f"{results['checkpoint']['step']}. Each cell: value [{level}% bootstrap interval; resampling test videos, and",
+        "batches for the per-batch mIoU].",
         f"Chosen on validation SR at beam {chosen['beam_size']}: prior weight {chosen['prior_weight']}, "
-        f"discrepancy bound {chosen['max_discrepancy']} nats.",
+        f"discrepancy bound {chosen['max_discrepancy']} nats. Validation SR % at beam {chosen['beam_size']}: "
+        f"{_sweep(results['validation_sr'])}.",
         "",
         "| method | T | " + " | ".join(head) + " |",
         "| --- | --- | " + " | ".join("---" for _ in head) + " |",

@@ -58,8 +58,10 @@ def plans_figure(test: PlanningSet, plans_NxT: np.ndarray, planner: str, num_exa
     fig, ax = plt.subplots(figsize=(3.2 * horizon + 2, 1.2 * num_examples + 0.6))
     ax.set(xlim=(0, horizon + 1), ylim=(0, 2 * num_examples), title=f"test samples: true (top) and {planner}")
     ax.axis("off")
+    for t in range(horizon):
+        ax.text(t + 1, 2 * num_examples, f"step {t + 1}", fontsize=8, weight="bold", va="top")
     for row, i in enumerate(picks):
-        y = 2 * (num_examples - row) - 0.6
+        y = 2 * (num_examples - row) - 1.0
         ax.text(0, y, f"{test.task_names[test.task[i]]}\n({test.video_names[test.video[i]]})", fontsize=7, va="center")
         for t in range(horizon):
             true, planned = test.actions[i, t], plans_NxT[i, t]

@@ -42,15 +42,18 @@ def per_sample(pred_NxT, gt_NxT) -> dict[str, np.ndarray]:
     }
 
 
-def miou_per_batch(pred_NxT, gt_NxT, batch_size: int) -> float:
-    """The set IoU of each batch of `batch_size` consecutive samples (the last may be smaller), averaged with the
-    batches weighted by their sizes."""
-    pred_NxT, gt_NxT = _check(pred_NxT, gt_NxT)
+def _batch_ious(pred_NxT: np.ndarray, gt_NxT: np.ndarray, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The set IoU of each batch of `batch_size` consecutive samples (the last may be smaller), and the batch sizes."""
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     batch_N = np.arange(len(pred_NxT)) // batch_size
-    num_batches = int(batch_N[-1]) + 1
-    return float(np.average(_set_iou(pred_NxT, gt_NxT, batch_N, num_batches), weights=np.bincount(batch_N)))
+    return _set_iou(pred_NxT, gt_NxT, batch_N, int(batch_N[-1]) + 1), np.bincount(batch_N)
+
+
+def miou_per_batch(pred_NxT, gt_NxT, batch_size: int) -> float:
+    """The set IoU of each batch of `batch_size` consecutive samples, averaged with the batches weighted by size."""
+    ious, sizes = _batch_ious(*_check(pred_NxT, gt_NxT), batch_size)
+    return float(np.average(ious, weights=sizes))
 
 
 def plan_metrics(pred_NxT, gt_NxT, *, batch_size: int | None = None) -> dict[str, float]:
@@ -76,16 +79,19 @@ def resample_indices(n: int, *, groups=None, num_resamples: int = 1000, seed: in
     return [np.concatenate([members[g] for g in draw]) for draw in draws]
 
 
-def bootstrap(pred_NxT, gt_NxT, indices: list[np.ndarray], *, batch_size: int | None = None) -> dict[str, np.ndarray]:
-    """Every metric of plan_metrics on each resample: [R] per metric. Share `indices` across planners for paired
-    differences. Per-batch mIoU depends on which samples share a batch, so each resample keeps the original order
-    (its indices sorted) and batches hold neighbours, as in the point estimate."""
+def bootstrap(
+    pred_NxT, gt_NxT, indices: list[np.ndarray], *, batch_size: int | None = None, seed: int = 0
+) -> dict[str, np.ndarray]:
+    """Every metric of plan_metrics on each resample: [R] per metric; pass the same `indices` and seed to every
+    planner for paired differences. Per-batch mIoU is a mean over batches whose value depends on which samples share
+    one, so its unit of resampling is the batch: R draws of whole batches (seeded), not of samples."""
     pred_NxT, gt_NxT = _check(pred_NxT, gt_NxT)
     values = per_sample(pred_NxT, gt_NxT)
     result = {key: np.array([v[idx].mean() for idx in indices]) for key, v in values.items()}
     if batch_size is not None:
-        ordered = (np.sort(idx) for idx in indices)
-        result["miou_batch"] = np.array([miou_per_batch(pred_NxT[idx], gt_NxT[idx], batch_size) for idx in ordered])
+        ious, sizes = _batch_ious(pred_NxT, gt_NxT, batch_size)
+        draws_RxB = np.random.default_rng(seed).integers(0, len(ious), (len(indices), len(ious)))
+        result["miou_batch"] = (ious[draws_RxB] * sizes[draws_RxB]).sum(1) / sizes[draws_RxB].sum(1)
     return result
 
 

@@ -120,6 +120,8 @@ def plan(
     model: a planner (PlanningTransformer or baselines.DDN; its fields are the model config), params its variables.
     Callable inside another jit, vmap or scan. See `beam_search` for the search options.
     """
+    if obs_start.shape != obs_goal.shape or obs_start.ndim < 2:
+        raise ValueError(f"obs_start {obs_start.shape} and obs_goal {obs_goal.shape} must both be [B, *obs_shape]")
 
     def one(obs_O, goal_O):
         state_S, carry = model.apply(params, obs_O, goal_O, beam_size, horizon, method="plan_start")

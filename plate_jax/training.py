@@ -175,7 +175,7 @@ def _check_config(config: ml_collections.ConfigDict, workdir: Path) -> None:
 
 
 def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -> dict:
-    """Train, validate every eval_every epochs, keep checkpoints, and write results.json for the best checkpoint."""
+    """Train, validate every eval_every epochs, keep checkpoints, write train_results.json for the best checkpoint."""
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     data: Datasets = load_datasets(config.data)
@@ -261,7 +261,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -
         "train_samples_per_second": trained / seconds if trained else None,
     }
     checkpoints.close()
-    (workdir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    (workdir / "train_results.json").write_text(json.dumps(results, indent=2) + "\n")
     print(results_table(results, horizon))
     return results
 

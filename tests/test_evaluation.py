@@ -32,7 +32,7 @@ def evaluated(tmp_path_factory):
 def test_rows_agree_with_the_training_runs_own_test_metrics(evaluated):
     _, workdir, trained, results = evaluated
     rows = {row["method"]: row for row in results["methods"]}
-    ddn = json.loads((workdir / "ddn" / "results.json").read_text())  # trained by the same loop
+    ddn = json.loads((workdir / "ddn" / "train_results.json").read_text())  # trained by the same loop
     for name, reference in (("PlaTe, greedy", trained["test"]), ("DDN, greedy", ddn["test"])):
         for key in ("sr", "accuracy", "miou"):
             assert rows[name][key] == pytest.approx(reference[key])

@@ -188,6 +188,8 @@ def test_plan_composes_with_an_outer_jit_vmap_and_scan():
     assert int(total) == int(direct.sum())
 
 
-def test_horizon_beyond_the_trained_length_is_refused():
+def test_bad_horizons_and_shapes_are_refused_at_trace_time():
     with pytest.raises(ValueError, match="exceeds the model's max_len 4"):
         plan(MODEL, init(MODEL), OBS[:, 0], OBS[:, -1], horizon=5)
+    with pytest.raises(ValueError, match=r"obs_start \(5, 8\) and obs_goal \(8,\) must both be \[B, \*obs_shape\]"):
+        plan(MODEL, init(MODEL), OBS[:, 0], OBS[0, -1], horizon=3)

@@ -67,7 +67,7 @@ def test_two_devices_match_one_device(cache_dir):
 def test_train_and_evaluate_writes_its_workdir(straight_run):
     workdir, results = straight_run
     assert (workdir / "config.json").exists() and list((workdir / "tensorboard").iterdir())
-    on_disk = json.loads((workdir / "results.json").read_text())
+    on_disk = json.loads((workdir / "train_results.json").read_text())
     assert on_disk["best_step"] == results["best_step"] and set(on_disk["test"]) >= {"sr", "accuracy", "miou"}
     lines = [json.loads(line) for line in (workdir / "metrics.jsonl").read_text().splitlines()]
     val = [line for line in lines if line["split"] == "val"]
