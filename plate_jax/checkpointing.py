@@ -11,16 +11,20 @@ from pathlib import Path
 
 import jax
 import orbax.checkpoint as ocp
+from flax import serialization
 
 
 class Checkpoints:
     def __init__(self, directory: str | Path, *, keep: int = 3):
         directory = Path(directory).absolute()
         self.latest = ocp.CheckpointManager(
-            directory / "latest", options=ocp.CheckpointManagerOptions(max_to_keep=keep, cleanup_tmp_directories=True)
+            directory / "latest",
+            item_handlers=ocp.StandardCheckpointHandler(),  # also lets a fresh process read the saved shapes
+            options=ocp.CheckpointManagerOptions(max_to_keep=keep, cleanup_tmp_directories=True),
         )
         self.best = ocp.CheckpointManager(
             directory / "best",
+            item_handlers=ocp.StandardCheckpointHandler(),
             options=ocp.CheckpointManagerOptions(
                 max_to_keep=1, best_fn=lambda m: m["val_sr"], best_mode="max", cleanup_tmp_directories=True
             ),
@@ -50,6 +54,12 @@ class Checkpoints:
         if step is None:
             kept = sorted({*self.latest.all_steps(), *self.best.all_steps()})
             raise FileNotFoundError(f"no {which} checkpoint in {manager.directory.parent} (steps kept: {kept})")
+        differences = _shape_differences(manager.item_metadata(step).tree, serialization.to_state_dict(target))
+        if differences:
+            raise ValueError(
+                f"the checkpoint at step {step} in {manager.directory} does not fit this model: "
+                + "; ".join(differences)
+            )
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
         return manager.restore(step, args=ocp.args.StandardRestore(abstract))
 
@@ -58,3 +68,20 @@ class Checkpoints:
         for manager in (self.latest, self.best):
             manager.wait_until_finished()
             manager.close()
+
+
+def _shape_differences(saved: dict, expected: dict, limit: int = 5) -> list[str]:
+    """Leaves missing on either side or of another shape, named by their path: the first `limit` of them."""
+
+    def shapes(tree) -> dict[str, tuple]:
+        leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+        name = lambda key: str(getattr(key, "key", getattr(key, "idx", getattr(key, "name", key))))  # noqa: E731
+        return {"/".join(map(name, path)): tuple(getattr(x, "shape", ())) for path, x in leaves}
+
+    saved, expected = shapes(saved), shapes(expected)
+    expected = dict(sorted(expected.items(), key=lambda item: not item[0].startswith("params")))  # parameters first
+    differences = [f"{name}: checkpoint {saved[name]}, model {shape}" for name, shape in expected.items()
+                   if name in saved and saved[name] != shape]  # fmt: skip
+    differences += [f"{name}: not in the checkpoint" for name in expected if name not in saved]
+    differences += [f"{name}: not in the model" for name in saved if name not in expected]
+    return differences[:limit]

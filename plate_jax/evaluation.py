@@ -57,10 +57,6 @@ def restore(config, model, data: PlanningSet, workdir: Path, checkpoint: str | i
     checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
     try:
         state = checkpoints.restore(checkpoint, target)
-    except ValueError as error:  # Orbax: a leaf's shape or the tree differs
-        raise ValueError(
-            f"the checkpoint in {workdir / 'checkpoints'} does not fit this config's model: {error}"
-        ) from error
     finally:
         checkpoints.close()
     return state, int(state.step)

@@ -72,7 +72,9 @@ def test_a_config_that_does_not_match_the_checkpoint_is_refused(evaluated):
         evaluation.evaluate(tiny_config(config.data.cache_dir, **EVAL, **{"model.num_layers": 3}), workdir)
     # a different world has another vocabulary: the action head's shape differs
     other = tiny_config(config.data.cache_dir, **EVAL, **{"data.world.num_actions": 12})
-    with pytest.raises(ValueError, match="does not fit this config's model"):
+    with pytest.raises(
+        ValueError, match=r"does not fit this model: params/action_head/bias: checkpoint \(10,\), model \(12,\)"
+    ):
         evaluation.evaluate(other, workdir)
 
 
