@@ -8,13 +8,11 @@ benchmarks/results/plan_throughput.{json,md}.
 """
 
 import argparse
-import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from benchmarks.common import machine, write_results
+from benchmarks.common import header, machine, time_calls, write_results
 from plate_jax.model import PlanningTransformer
 from plate_jax.planning import plan
 
@@ -30,35 +28,20 @@ def measure(beam_size: int, horizon: int, batch_size: int, repeats: int) -> dict
         result = plan(model, params, obs[:, 0], obs[:, 1], horizon=horizon, beam_size=beam_size)
         return result.actions.block_until_ready()
 
-    start = time.perf_counter()
-    call()
-    compile_seconds = time.perf_counter() - start
-    call()  # warm-up
-    seconds = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        call()
-        seconds.append(time.perf_counter() - start)
-    median = float(np.median(seconds))
+    timing = time_calls(call, repeats)
     return {
         "beam_size": beam_size,
         "horizon": horizon,
         "batch_size": batch_size,
-        "compile_seconds": compile_seconds,
-        "median_seconds": median,
-        "min_seconds": min(seconds),
-        "max_seconds": max(seconds),
-        "plans_per_second": batch_size / median,
+        **timing,
+        "plans_per_second": batch_size / timing["median_seconds"],
     }
 
 
 def to_markdown(result: dict) -> str:
+    note = "The official PyTorch code plans 6.0 plans/s (T = 3) and 3.9 (T = 4) on our 2-core CPU."
     lines = [
-        "# Planning throughput, paper-size PlaTe",
-        "",
-        f"Machine: {result['machine']}, {result['device']}. Median of {result['repeats']} calls after a warm-up; the",
-        "official PyTorch code plans 6.0 plans/s (T = 3) and 3.9 (T = 4) on our 2-core CPU (../shared/PRIOR_ART.md).",
-        "",
+        *header("Planning throughput, paper-size PlaTe", result, note),
         "| beam size K | T | batch | plans/s | seconds per call (median, min-max) | compile s |",
         "| --- | --- | --- | --- | --- | --- |",
     ]

@@ -4,7 +4,8 @@ import dataclasses
 
 import ml_collections
 
-from plate_jax.data import synthetic
+from plate_jax.data import synthetic, ur5
+from plate_jax.envs import reacher
 
 
 def base_config() -> ml_collections.ConfigDict:
@@ -12,13 +13,15 @@ def base_config() -> ml_collections.ConfigDict:
     c.seed = 0  # parameter init, dropout and batch order
 
     c.data = ml_collections.ConfigDict()
-    c.data.source = "crosstask"  # crosstask: a release on disk; synthetic: the built-in procedural-video world
+    c.data.source = "crosstask"  # crosstask: a release on disk; synthetic: the built-in procedural-video world; ur5
     c.data.root = ""  # crosstask: DATA_ROOT holding crosstask_release/ (and crosstask_features/)
     c.data.features_dir = ""  # crosstask: features folder when not DATA_ROOT/crosstask_features
     c.data.annotations = ""  # synthetic: DATA_ROOT of a real release; its annotations get generated features
     c.data.cache_dir = "data"  # synthetic: worlds are generated here on first use
     c.data.world = dataclasses.asdict(synthetic.WorldConfig())  # synthetic: tasks, steps, videos, variation
     c.data.features = dataclasses.asdict(synthetic.FeatureConfig())  # synthetic: feature weights, gap, noise
+    c.data.ur5 = dataclasses.asdict(ur5.UR5Config())  # ur5: demonstrations, episodes, image size, appearances
+    c.data.reacher = dataclasses.asdict(reacher.ReacherConfig())  # ur5: the box, step size, noise, success radius
     c.data.vocabulary = "merged"  # merged: 105 shared step names (paper); task_specific: 133 classes (official code)
     c.data.horizon = 3  # T, the number of actions to plan
     c.data.delta = 2.0  # seconds of features averaged into one observation
@@ -65,4 +68,17 @@ def base_config() -> ml_collections.ConfigDict:
     c.eval.num_resamples = 1000  # bootstrap resamples of test videos (windows of one video are drawn together)
     c.eval.level = 0.95  # confidence level of the intervals
     c.eval.num_examples = 6  # test samples in the qualitative figure
+    return c
+
+
+def ur5_config(horizon: int) -> ml_collections.ConfigDict:
+    """The simulated UR5 reaching benchmark (configs/ur5_t*.py): rendered images, the conv encoder."""
+    c = base_config()
+    c.data.source = "ur5"
+    c.data.horizon = horizon
+    c.model.encoder = "conv"  # 128x128 RGB start / current and goal images
+    c.train.num_epochs = 30  # about 900 steps at batch 64 on 1,900 windows (T = 3)
+    c.train.learning_rate = 1e-3
+    c.train.eval_every = 5
+    c.train.eval_batch_size = 256  # 256 windows of 4-5 images
     return c

@@ -18,8 +18,9 @@ import numpy as np
 
 from plate_jax import baselines, figures, metrics, planning
 from plate_jax.checkpointing import Checkpoints
-from plate_jax.data import load_datasets
+from plate_jax.data import load_datasets, ur5
 from plate_jax.data.pipeline import PlanningSet
+from plate_jax.envs import closed_loop, reacher
 from plate_jax.training import TrainState, create_train_state, make_model, train_and_evaluate
 
 LABELS = {"sr": "SR %", "accuracy": "accuracy %", "miou": "mIoU % (per sample)"}
@@ -83,6 +84,8 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
     train, val, test = data.train, data.val, data.test
     model = make_model(config, train.num_actions)
     state, step = restore(config, model, train, workdir, checkpoint)
+    if config.data.source == "ur5":
+        return evaluate_reaching(config, workdir, train, model, {"params": state.params}, step)
     e, params = config.eval, {"params": state.params}
     run = lambda m, p, d, **options: plan_set(m, p, d, batch_size=config.train.eval_batch_size, **options)  # noqa: E731
     prior = jnp.asarray(planning.transition_log_prior(train.actions, train.num_actions))
@@ -171,6 +174,81 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
     if written:
         print("figures: " + ", ".join(str(path) for path in written))
     return results
+
+
+def evaluate_reaching(config, workdir: Path, train: PlanningSet, model, params, step: int) -> dict:
+    """Table II: success in closed loop on the evaluation episodes, under training and held-out appearances."""
+    e, horizon = config.eval, config.data.horizon
+    env, setup = reacher.ReacherConfig(**config.data.reacher), ur5.UR5Config(**config.data.ur5)
+    k = max(e.beam_sizes)
+    planners = {
+        "PlaTe, greedy": (closed_loop.BeamPlanner(model, 1), params, False),
+        f"PlaTe, beam {k}": (closed_loop.BeamPlanner(model, k), params, False),
+        f"PlaTe, beam {k}, replanning after each step": (closed_loop.BeamPlanner(model, k), params, True),
+    }
+    ddn_step = None
+    if e.ddn:
+        ddn_model, ddn_params, ddn_step = train_ddn(config, workdir / "ddn")
+        planners[f"DDN, beam {k}"] = (closed_loop.BeamPlanner(ddn_model, k), ddn_params, False)
+        planners[f"DDN, beam {k}, replanning after each step"] = (
+            closed_loop.BeamPlanner(ddn_model, k),
+            ddn_params,
+            True,
+        )
+    planners["Retrieval (RB)"] = (closed_loop.RetrievalPlanner(), (train.obs[:, [0, -1]], train.actions), False)
+    planners["Random"] = (closed_loop.RandomPlanner(), jax.random.key(config.seed), False)
+    planners["All None"] = (closed_loop.NonePlanner(), None, False)
+
+    run_key = jax.random.fold_in(jax.random.key(config.seed), 7)  # the same images and noise for every planner
+    indices = metrics.resample_indices(setup.num_test_episodes, num_resamples=e.num_resamples, seed=config.seed)
+    rows = {name: {"method": name} for name in [*planners, "Expert (true state)"]}
+    shown = {}
+    for appearance_set in ("training", "held_out"):
+        episodes, appearances = ur5.evaluation_setup(setup, env, horizon, held_out=appearance_set == "held_out")
+        outcomes = {
+            name: closed_loop.run(
+                env, planner, p, episodes, appearances, run_key, horizon=horizon, size=setup.image_size, replan=replan
+            )
+            for name, (planner, p, replan) in planners.items()
+        }
+        outcomes["Expert (true state)"] = closed_loop.expert(env, episodes, run_key, horizon=horizon)
+        for name, (_, _, success) in outcomes.items():
+            success = np.asarray(success, np.float64)
+            rows[name][appearance_set] = float(success.mean())
+            rows[name][f"{appearance_set}_interval"] = metrics.interval(np.array([success[i].mean() for i in indices]))
+        shown[appearance_set] = (episodes, appearances, outcomes[f"PlaTe, beam {k}"][1])
+    results = {
+        "checkpoint": {"step": step, "ddn_best_step": ddn_step},
+        "horizon": horizon,
+        "episodes": setup.num_test_episodes,
+        "success_radius": env.success_radius,
+        "level": e.level,
+        "methods": list(rows.values()),
+    }
+    (workdir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    table = reaching_markdown(results)
+    (workdir / "results.md").write_text(table)
+    print(table)
+    episodes, appearances, positions = shown["training"]
+    written = figures.write_reaching(workdir, episodes, appearances, positions, setup.image_size, e.num_examples)
+    if written:
+        print("figures: " + ", ".join(str(path) for path in written))
+    return results
+
+
+def reaching_markdown(results: dict) -> str:
+    level = round(100 * results["level"])
+    lines = [
+        f"Closed loop, {results['episodes']} episodes, success: the fingertip ends within "
+        f"{100 * results['success_radius']:.0f} cm of the block. Each cell: success % [{level}% bootstrap interval].",
+        "",
+        "| method | T | success %, training appearances | success %, held-out appearances |",
+        "| --- | --- | --- | --- |",
+    ]
+    for row in results["methods"]:
+        cells = [_cell(row, key) for key in ("training", "held_out")]
+        lines.append(f"| {row['method']} | {results['horizon']} | {cells[0]} | {cells[1]} |")
+    return "\n".join(lines) + "\n"
 
 
 def _cell(row: dict, key: str, signed: bool = False) -> str:

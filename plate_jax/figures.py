@@ -10,20 +10,65 @@ import numpy as np
 from plate_jax.data.pipeline import PlanningSet
 
 
-def write_all(workdir: Path, test: PlanningSet, plans_NxT: np.ndarray, planner: str, num_examples: int) -> list[Path]:
-    """WORKDIR/figures/{training_curves,plans}.png; without matplotlib, says how to get it and writes nothing."""
+def _figures_dir(workdir: Path) -> Path | None:
+    """WORKDIR/figures, or None (and how to get matplotlib) without it."""
     try:
         import matplotlib
 
         matplotlib.use("Agg")
     except ImportError:
         print("figures skipped: matplotlib is not installed (pip install 'plate-jax[viz]')")
-        return []
+        return None
     out = workdir / "figures"
     out.mkdir(exist_ok=True)
+    return out
+
+
+def write_all(workdir: Path, test: PlanningSet, plans_NxT: np.ndarray, planner: str, num_examples: int) -> list[Path]:
+    """WORKDIR/figures/{training_curves,plans}.png; without matplotlib, says how to get it and writes nothing."""
+    out = _figures_dir(workdir)
+    if out is None:
+        return []
     paths = [training_curves(workdir / "metrics.jsonl", out / "training_curves.png")]
     paths.append(plans_figure(test, plans_NxT, planner, num_examples, out / "plans.png"))
     return paths
+
+
+def write_reaching(workdir: Path, episodes, appearances, positions_ExT1x3, size: int, num_examples: int) -> list[Path]:
+    """WORKDIR/figures/{training_curves,episodes}.png for the reaching benchmark (matplotlib, as write_all)."""
+    out = _figures_dir(workdir)
+    if out is None:
+        return []
+    paths = [training_curves(workdir / "metrics.jsonl", out / "training_curves.png")]
+    paths.append(episodes_figure(episodes, appearances, positions_ExT1x3, size, num_examples, out / "episodes.png"))
+    return paths
+
+
+def episodes_figure(episodes, appearances, positions_ExT1x3, size: int, num_examples: int, out: Path) -> Path:
+    """Start and goal images of a few episodes, the executed fingertip path drawn over the start image."""
+    import jax
+    import matplotlib.pyplot as plt
+
+    from plate_jax.envs import closed_loop, render
+
+    picks = np.arange(min(num_examples, len(episodes.start)))
+    pick = lambda tree: jax.tree.map(lambda x: x[picks], tree)  # noqa: E731
+    starts, goals = closed_loop.episode_images(pick(episodes), pick(appearances), jax.random.key(0), size)
+    fig, axes = plt.subplots(2, len(picks), figsize=(2.4 * len(picks), 5), squeeze=False)
+    for column, i in enumerate(picks):
+        appearance = jax.tree.map(lambda x, i=i: x[i], appearances)
+        pixels = np.asarray(jax.vmap(lambda p, a=appearance: render.project(a, p, size))(positions_ExT1x3[i]))
+        axes[0, column].imshow(np.asarray(starts[column]))
+        axes[0, column].plot(pixels[:, 1], pixels[:, 0], "-o", color="white", markersize=2, linewidth=1)
+        axes[1, column].imshow(np.asarray(goals[column]))
+        axes[0, column].set_title(f"episode {i}: start", fontsize=8)
+        axes[1, column].set_title("goal", fontsize=8)
+    for ax in axes.ravel():
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
 
 
 def training_curves(metrics_path: Path, out: Path) -> Path:

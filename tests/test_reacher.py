@@ -45,6 +45,9 @@ def test_episode_blocks_are_within_reach_of_the_horizon():
         episodes = jax.vmap(lambda k, h=horizon: reacher.episode(CONFIG, k, h))(jax.random.split(KEY, 500))
         distance = np.abs(np.asarray(episodes.block - episodes.start)).sum(1)
         assert distance.max() <= horizon * 0.025 + 1e-6
+        assert np.linalg.norm(np.asarray(episodes.block - episodes.start), axis=1).min() >= 0.05  # None never succeeds
+        ends = jax.vmap(lambda s, m: reacher.path(CONFIG, s, m)[-1])(episodes.start, episodes.moves)
+        np.testing.assert_allclose(ends, episodes.block, atol=1e-6)  # the reference moves lead to the block
         assert np.all(np.asarray(episodes.block) >= np.array(CONFIG.low) - 1e-6)
 
 

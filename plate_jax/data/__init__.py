@@ -7,7 +7,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from plate_jax.data import crosstask, synthetic
+from plate_jax.data import crosstask, synthetic, ur5
 from plate_jax.data.pipeline import LoadReport, PlanningSet
 
 
@@ -27,8 +27,10 @@ CROSSTASK_HELP = (
 
 
 def load_datasets(data) -> Datasets:
-    """The planning sets a `config.data` block describes: source crosstask (a release on disk) or synthetic (a
-    generated world, or generated features on the real annotations of `data.annotations`)."""
+    """The planning sets a `config.data` block describes: source crosstask (a release on disk), synthetic (a
+    generated world, or generated features on the real annotations of `data.annotations`) or ur5 (the simulator)."""
+    if data.source == "ur5":
+        return Datasets(*ur5.load(data))
     features_dir = data.features_dir or None
     if data.source == "synthetic" and data.annotations:
         root = Path(data.annotations)
@@ -40,7 +42,7 @@ def load_datasets(data) -> Datasets:
             raise ValueError(CROSSTASK_HELP)
         root = Path(data.root)
     else:
-        raise ValueError(f"config.data.source must be 'crosstask' or 'synthetic', got {data.source!r}")
+        raise ValueError(f"config.data.source must be 'crosstask', 'synthetic' or 'ur5', got {data.source!r}")
     release = crosstask.load_release(root, features_dir=features_dir, vocabulary=data.vocabulary)
     split = crosstask.make_split(
         release,

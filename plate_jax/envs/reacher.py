@@ -45,6 +45,7 @@ class Demonstration(NamedTuple):
 class Episode(NamedTuple):
     start: jax.Array  # [3] the fingertip at the start
     block: jax.Array  # [3] the block, where the goal image shows the fingertip
+    moves: jax.Array  # [T] int32: the random moves that lead from start to block (one reference plan)
 
 
 def step(config: ReacherConfig, position_3: jax.Array, action: jax.Array, key: jax.Array) -> jax.Array:
@@ -80,15 +81,22 @@ def demonstration(config: ReacherConfig, key: jax.Array) -> Demonstration:
     return Demonstration(jnp.concatenate([positions, last[None]]), actions, (actions > 0).sum(), block)
 
 
-def episode(config: ReacherConfig, key: jax.Array, horizon: int) -> Episode:
-    """An evaluation episode: a random start, and the block where `horizon` random moves (noise-free) lead."""
+def episode(config: ReacherConfig, key: jax.Array, horizon: int, tries: int = 64) -> Episode:
+    """An evaluation episode: a random start, and the block where `horizon` random moves (noise-free) lead, drawn
+    again until the block is at least success_radius from the start (so standing still never succeeds)."""
     start_key, moves_key = jax.random.split(key)
     start = sample_position(config, start_key)
-    moves = jax.random.randint(moves_key, (horizon,), 1, len(ACTIONS))
-    block = jax.lax.fori_loop(
-        0, horizon, lambda t, p: step(dataclasses.replace(config, noise=0.0), p, moves[t], key), start
-    )
-    return Episode(start, block)
+    candidates = jax.random.randint(moves_key, (tries, horizon), 1, len(ACTIONS))
+    blocks = jax.vmap(lambda moves: path(config, start, moves)[-1])(candidates)
+    first = jnp.argmax(jnp.linalg.norm(blocks - start, axis=1) >= config.success_radius)
+    return Episode(start, blocks[first], candidates[first])
+
+
+def path(config: ReacherConfig, start_3: jax.Array, actions_T: jax.Array) -> jax.Array:
+    """[T, 3]: the fingertip after each action, without execution noise."""
+    exact = dataclasses.replace(config, noise=0.0)
+    key = jax.random.key(0)  # unused without noise
+    return jax.lax.scan(lambda p, a: (step(exact, p, a, key),) * 2, start_3, actions_T)[1]
 
 
 def success(config: ReacherConfig, position_3: jax.Array, block_3: jax.Array) -> jax.Array:

@@ -1,0 +1,146 @@
+"""The UR5 reaching data (the paper's Table II) as PlanningSets: rendered expert demonstrations and evaluation
+episodes from the simulator in plate_jax.envs.
+
+train and val: windows of T consecutive steps of seeded expert demonstrations (the paper: 100 demonstrations, 2,150
+image-action pairs), training appearances. test: seeded evaluation episodes, a start and the T noise-free moves to the
+block, rendered with training appearances. The planners are judged on the same episodes in closed loop, under
+training and held-out appearances (envs/closed_loop.py, evaluation.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from plate_jax.data.pipeline import LoadReport, PlanningSet
+from plate_jax.envs import reacher, render
+
+RENDER_BATCH = 64  # frames per vmapped render call
+
+
+@dataclasses.dataclass(frozen=True)
+class UR5Config:
+    num_demos: int = 100  # training demonstrations (paper: 100)
+    num_val_demos: int = 10  # more, for model selection
+    num_test_episodes: int = 50  # evaluation episodes (paper: 50)
+    image_size: int = 128  # pixels per side
+    num_distractors: int = 3  # cubes on the floor
+    seed: int = 0  # demonstrations, episodes and appearances
+
+
+def render_frames(tips_Nx3, blocks_Nx3, appearances: render.Appearance, key, size: int) -> np.ndarray:
+    """uint8 [N, size, size, 3], rendered in fixed-size vmapped batches (one compiled shape)."""
+    n = len(tips_Nx3)
+    pad = -n % RENDER_BATCH
+    padded = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad, 0)]), (tips_Nx3, blocks_Nx3, appearances))
+    keys = jax.random.split(key, n + pad)
+    chunks = []
+    for start in range(0, n + pad, RENDER_BATCH):
+        part = jax.tree.map(lambda x, s=start: x[s : s + RENDER_BATCH], (*padded, keys))
+        chunks.append(np.asarray(_render_batch(*part, size=size)))
+    return np.concatenate(chunks)[:n]
+
+
+@functools.partial(jax.jit, static_argnames="size")
+def _render_batch(tips_Bx3, blocks_Bx3, appearances, keys, *, size: int):
+    return jax.vmap(lambda t, b, a, k: render.render(t, b, a, k, size))(tips_Bx3, blocks_Bx3, appearances, keys)
+
+
+def _appearances(key, count: int, *, held_out: bool, num_distractors: int) -> render.Appearance:
+    keys = jax.random.split(key, count)
+    sample = lambda k: render.sample_appearance(k, held_out=held_out, num_distractors=num_distractors)  # noqa: E731
+    return jax.tree.map(np.asarray, jax.vmap(sample)(keys))
+
+
+def _planning_set(obs, actions, video, name: str) -> PlanningSet:
+    return PlanningSet(
+        obs=obs,
+        actions=np.asarray(actions, np.int32),
+        task=np.zeros(len(actions), np.int32),
+        video=np.asarray(video, np.int32),
+        action_names=reacher.ACTIONS,
+        task_names=("reach the block",),
+        video_names=tuple(f"{name}-{i:03d}" for i in range(int(max(video, default=-1)) + 1)),
+    )
+
+
+def demonstration_windows(
+    config: UR5Config, env: reacher.ReacherConfig, horizon: int, key, num_demos: int, name: str
+) -> tuple[PlanningSet, int]:
+    """Every window of `horizon` consecutive expert steps of `num_demos` demonstrations, and the number of
+    image-action pairs they hold."""
+    demo_key, appearance_key, noise_key = jax.random.split(key, 3)
+    demos = jax.tree.map(
+        np.asarray, jax.vmap(lambda k: reacher.demonstration(env, k))(jax.random.split(demo_key, num_demos))
+    )
+    appearances = _appearances(appearance_key, num_demos, held_out=False, num_distractors=config.num_distractors)
+    demo_of_frame = np.concatenate([np.full(length + 1, d) for d, length in enumerate(demos.length)])
+    step_of_frame = np.concatenate([np.arange(length + 1) for length in demos.length])
+    frames = render_frames(
+        demos.positions[demo_of_frame, step_of_frame],
+        demos.block[demo_of_frame],
+        jax.tree.map(lambda x: x[demo_of_frame], appearances),
+        noise_key,
+        config.image_size,
+    )
+    first_frame = np.concatenate([[0], np.cumsum(demos.length + 1)[:-1]])
+    obs, actions, video = [], [], []
+    for d, length in enumerate(demos.length):
+        for t in range(length - horizon + 1):
+            obs.append(frames[first_frame[d] + t : first_frame[d] + t + horizon + 1])
+            actions.append(demos.actions[d, t : t + horizon])
+            video.append(d)
+    shape = (0, horizon + 1, config.image_size, config.image_size, 3)
+    stacked = np.stack(obs) if obs else np.zeros(shape, np.uint8)
+    return _planning_set(stacked, np.reshape(actions, (-1, horizon)), video, name), int(demos.length.sum())
+
+
+def evaluation_setup(
+    config: UR5Config, env: reacher.ReacherConfig, horizon: int, *, held_out: bool = False
+) -> tuple[reacher.Episode, render.Appearance]:
+    """The seeded evaluation episodes and their appearances (training or held-out: the same episodes either way)."""
+    episode_key, appearance_key = jax.random.split(jax.random.fold_in(jax.random.key(config.seed), 2))
+    keys = jax.random.split(episode_key, config.num_test_episodes)
+    episodes = jax.vmap(lambda k: reacher.episode(env, k, horizon))(keys)
+    appearances = _appearances(appearance_key, config.num_test_episodes, held_out=held_out,
+                               num_distractors=config.num_distractors)  # fmt: skip
+    return episodes, appearances
+
+
+def evaluation_windows(config: UR5Config, env: reacher.ReacherConfig, horizon: int) -> PlanningSet:
+    """The evaluation episodes offline, training appearances: the frames along each episode's T noise-free moves,
+    ending with the goal image (the fingertip at the block)."""
+    episodes, appearances = evaluation_setup(config, env, horizon)
+    paths = jax.vmap(lambda start, moves: reacher.path(env, start, moves))(episodes.start, episodes.moves)
+    positions = jnp.concatenate([episodes.start[:, None], paths], 1)  # [E, T+1, 3]
+    e, size = config.num_test_episodes, config.image_size
+    frames = render_frames(
+        np.asarray(positions).reshape(-1, 3),
+        np.repeat(np.asarray(episodes.block), horizon + 1, 0),
+        jax.tree.map(lambda x: np.repeat(x, horizon + 1, 0), appearances),
+        jax.random.fold_in(jax.random.key(config.seed), 3),
+        size,
+    ).reshape(e, horizon + 1, size, size, 3)
+    return _planning_set(frames, np.asarray(episodes.moves), np.arange(e), "episode")
+
+
+def load(data) -> tuple[PlanningSet, PlanningSet, PlanningSet, LoadReport]:
+    """train / val / test PlanningSets for a `config.data` block with source "ur5"."""
+    config, env = UR5Config(**data.ur5), reacher.ReacherConfig(**data.reacher)
+    root = jax.random.key(config.seed)
+    train, pairs = demonstration_windows(
+        config, env, data.horizon, jax.random.fold_in(root, 0), config.num_demos, "demo"
+    )
+    val, _ = demonstration_windows(config, env, data.horizon, jax.random.fold_in(root, 1), config.num_val_demos, "val")
+    test = evaluation_windows(config, env, data.horizon)
+    report = LoadReport(kept=[
+        f"UR5 reacher: {config.num_demos} demonstrations, {pairs} image-action pairs, {config.image_size}x"
+        f"{config.image_size} images",
+        f"T={data.horizon}: {len(train)} training windows, {len(val)} validation windows ({config.num_val_demos} "
+        f"demonstrations), {len(test)} test episodes",
+    ])  # fmt: skip
+    return train, val, test, report

@@ -1,0 +1,88 @@
+"""UR5 data as PlanningSets, and closed-loop evaluation: sanity baselines, and planning inside the jitted loop."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from tiny import tiny_config
+
+from plate_jax import evaluation, training
+from plate_jax.config import base_config
+from plate_jax.data import load_datasets, ur5
+from plate_jax.envs import closed_loop, reacher
+from plate_jax.model import PlanningTransformer
+from plate_jax.planning import plan
+
+SETUP = ur5.UR5Config(num_demos=3, num_val_demos=1, num_test_episodes=6, image_size=32, num_distractors=1)
+ENV = reacher.ReacherConfig()
+KEY = jax.random.key(0)
+
+
+@pytest.fixture(scope="module")
+def data():
+    config = base_config()
+    config.data.source, config.data.horizon = "ur5", 3
+    config.data.ur5 = dataclasses.asdict(SETUP)
+    return load_datasets(config.data)
+
+
+def test_demonstration_windows_follow_the_expert(data):
+    demo_key = jax.random.split(jax.random.fold_in(KEY, 0), 3)[0]  # as ur5.demonstration_windows derives it
+    demos = jax.vmap(lambda k: reacher.demonstration(ENV, k))(jax.random.split(demo_key, 3))
+    assert len(data.train) == int((demos.length - 3 + 1).sum())
+    first_three = np.asarray(demos.actions[0, :5])[np.arange(3)[:, None] + np.arange(3)]  # windows at t = 0, 1, 2
+    np.testing.assert_array_equal(data.train.actions[:3], first_three)
+    assert data.train.obs.shape[1:] == (4, 32, 32, 3) and data.train.obs.dtype == np.uint8
+    assert (data.train.obs[:, 0] != data.train.obs[:, 1]).any(axis=(1, 2, 3)).all()  # every move shows
+    episodes, _ = ur5.evaluation_setup(SETUP, ENV, 3)
+    np.testing.assert_array_equal(data.test.actions, episodes.moves)
+    assert "3 demonstrations" in str(data.report)
+
+
+def test_sanity_baselines_in_closed_loop():
+    episodes, appearances = ur5.evaluation_setup(SETUP, ENV, 3)
+    _, positions, success = closed_loop.expert(ENV, episodes, KEY, horizon=3)
+    assert bool(success.all()) and positions.shape == (6, 4, 3)
+    _, positions, success = closed_loop.run(ENV, closed_loop.NonePlanner(), None, episodes, appearances, KEY,
+                                            horizon=3, size=32)  # fmt: skip
+    assert not bool(success.any())
+    np.testing.assert_array_equal(positions[:, -1], episodes.start)
+
+
+def test_the_jitted_loop_plans_what_plan_returns_and_replanning_starts_alike():
+    episodes, appearances = ur5.evaluation_setup(SETUP, ENV, 3)
+    model = PlanningTransformer(num_actions=7, max_len=3, encoder="conv", d_model=16, num_layers=1, num_heads=2,
+                                mlp_dim=16)  # fmt: skip
+    params = model.init(KEY, jnp.zeros((1, 4, 32, 32, 3), jnp.uint8), jnp.zeros((1, 3), jnp.int32))
+    planner = closed_loop.BeamPlanner(model, 2)
+    actions, positions, _ = closed_loop.run(ENV, planner, params, episodes, appearances, KEY, horizon=3, size=32)
+    image_key = jax.random.split(KEY, 3)[0]  # run renders its images from the first part of its key
+    starts, goals = closed_loop.episode_images(episodes, appearances, image_key, 32)
+    np.testing.assert_array_equal(actions, plan(model, params, starts, goals, horizon=3, beam_size=2).actions)
+    replanned, _, _ = closed_loop.run(ENV, planner, params, episodes, appearances, KEY, horizon=3, size=32, replan=True)
+    np.testing.assert_array_equal(replanned[:, 0], actions[:, 0])
+    again, _, _ = closed_loop.run(ENV, planner, params, episodes, appearances, KEY, horizon=3, size=32)
+    np.testing.assert_array_equal(again, actions)  # a pure function of the key
+    moved = np.linalg.norm(np.diff(np.asarray(positions), axis=1), axis=-1)
+    np.testing.assert_allclose(moved[np.asarray(actions) > 0], 0.025, atol=0.012)  # one noisy step per move
+
+
+def test_evaluate_writes_table_ii_for_a_tiny_trained_run(tmp_path):
+    overrides = {
+        "data.source": "ur5", "data.ur5": dataclasses.asdict(SETUP), "model.encoder": "conv", "train.num_epochs": 2,
+        "train.eval_every": 1, "eval.beam_sizes": (1, 2), "eval.num_resamples": 100, "eval.num_examples": 2,
+    }  # fmt: skip
+    config = tiny_config(tmp_path / "cache", **overrides)
+    training.train_and_evaluate(config, tmp_path / "run")
+    results = evaluation.evaluate(config, tmp_path / "run")
+    rows = {row["method"]: row for row in results["methods"]}
+    assert rows["Expert (true state)"]["training"] == 1.0 and rows["All None"]["held_out"] == 0.0
+    assert {"PlaTe, beam 2, replanning after each step", "DDN, beam 2", "Retrieval (RB)", "Random"} <= set(rows)
+    for row in rows.values():
+        for key in ("training", "held_out"):
+            low, high = row[f"{key}_interval"]
+            assert low <= row[key] <= high
+    assert "| Expert (true state) | 3 | 100.00 [100.00, 100.00] |" in (tmp_path / "run" / "results.md").read_text()
+    assert (tmp_path / "run" / "figures" / "episodes.png").exists()
