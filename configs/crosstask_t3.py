@@ -1,16 +1,14 @@
 """PlaTe on CrossTask, T = 3, the paper's settings (Table I): 8 layers, 8 heads, L_s = 32, Adam 1e-4, 200 epochs.
 
     python train.py --config configs/crosstask_t3.py --workdir workdirs/crosstask_t3 --config.data.root=DATA_ROOT
+    python evaluate.py --config configs/crosstask_t3.py --workdir workdirs/crosstask_t3 --config.data.root=DATA_ROOT
 
 DATA_ROOT holds crosstask_release/ and crosstask_features/ as CrossTask's zips unpack. The paper reports, on the real
 features, SR / accuracy / mIoU (per batch) = 16.00 / 36.17 / 65.91 %.
 """
 
-from plate_jax.config import base_config
+from plate_jax.config import crosstask_config
 
 
 def get_config():
-    config = base_config()
-    config.data.source = "crosstask"
-    config.data.horizon = 3
-    return config
+    return crosstask_config(horizon=3)

@@ -9,15 +9,8 @@ about 5.5 minutes, evaluation about 4 (DDN's training included). Test SR: PlaTe 
 beam 10 + prior 16.6 %; DDN (beam 10) 11.0 %, retrieval 0.6 %, random 0.0 %.
 """
 
-from plate_jax.config import base_config
+from plate_jax.config import real_annotations_config
 
 
 def get_config():
-    config = base_config()
-    config.data.source = "synthetic"
-    config.data.annotations = "../shared"
-    config.data.horizon = 3
-    config.train.num_epochs = 40  # about 6,000 steps at batch 64, as many as the synthetic configs take
-    config.train.learning_rate = 1e-3
-    config.train.eval_every = 5
-    return config
+    return real_annotations_config(horizon=3)

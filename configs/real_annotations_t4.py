@@ -9,15 +9,8 @@ about 8 minutes, evaluation about 4 (DDN's training included). Test SR: PlaTe gr
 beam 10 + prior 6.5 %; DDN (beam 10) 3.3 %, retrieval 0.3 %, random 0.0 %.
 """
 
-from plate_jax.config import base_config
+from plate_jax.config import real_annotations_config
 
 
 def get_config():
-    config = base_config()
-    config.data.source = "synthetic"
-    config.data.annotations = "../shared"
-    config.data.horizon = 4
-    config.train.num_epochs = 40  # about 6,000 steps at batch 64, as many as the synthetic configs take
-    config.train.learning_rate = 1e-3
-    config.train.eval_every = 5
-    return config
+    return real_annotations_config(horizon=4)

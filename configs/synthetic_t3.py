@@ -8,13 +8,8 @@ greedy 26.0 %, beam 10 26.3 %, beam 10 + prior 26.8 %; DDN (beam 10) 10.4 %, ret
 Greedy accuracy 54.0 %, per-sample mIoU 64.1 %.
 """
 
-from plate_jax.config import base_config
+from plate_jax.config import synthetic_config
 
 
 def get_config():
-    config = base_config()
-    config.data.source = "synthetic"
-    config.data.horizon = 3
-    config.train.num_epochs = 100  # the paper's 200 epochs at 1e-4 would not fit ~10 minutes on 2 CPU cores
-    config.train.learning_rate = 1e-3
-    return config
+    return synthetic_config(horizon=3)

@@ -8,13 +8,8 @@ Expected on a 2-core CPU: training about 4.5 minutes, evaluation about 2. Test S
 per-sample mIoU 61.4 %.
 """
 
-from plate_jax.config import base_config
+from plate_jax.config import synthetic_config
 
 
 def get_config():
-    config = base_config()
-    config.data.source = "synthetic"
-    config.data.horizon = 4
-    config.train.num_epochs = 100  # the paper's 200 epochs at 1e-4 would not fit ~10 minutes on 2 CPU cores
-    config.train.learning_rate = 1e-3
-    return config
+    return synthetic_config(horizon=4)

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from plate_jax.data.pipeline import PlanningSet
-from plate_jax.model import make_encoder
+from plate_jax.model import encode_sequence, make_encoder
 
 
 def random_plans(train: PlanningSet, test: PlanningSet, *, seed: int = 0) -> np.ndarray:
@@ -69,10 +69,7 @@ class DDN(nn.Module):
     def __call__(self, obs_BxNxO: jax.Array, actions_BxT: jax.Array, *, deterministic: bool = True):
         """Teacher-forced: states s_1..s_{T+1} [B, T+1, S], T(s_t, a_t) [B, T, S], policy logits [B, T, V]."""
         del deterministic  # no dropout
-        b, n = obs_BxNxO.shape[:2]
-        flat = lambda x: x.reshape(b * n, *x.shape[2:])  # noqa: E731
-        goal_BxNxO = jnp.broadcast_to(obs_BxNxO[:, -1:], obs_BxNxO.shape)
-        states_BxNxS = self.state_encoder(flat(obs_BxNxO), flat(goal_BxNxO)).reshape(b, n, self.state_dim)
+        states_BxNxS = encode_sequence(self.state_encoder, obs_BxNxO, obs_BxNxO[:, -1])
         current_BxTxS = states_BxNxS[:, :-1]
         goal_BxTxS = jnp.broadcast_to(states_BxNxS[:, -1:], current_BxTxS.shape)
         logits_BxTxV = self.policy(jnp.concatenate([current_BxTxS, goal_BxTxS], -1))

@@ -71,6 +71,36 @@ def base_config() -> ml_collections.ConfigDict:
     return c
 
 
+def crosstask_config(horizon: int) -> ml_collections.ConfigDict:
+    """The paper's settings on a CrossTask download (configs/crosstask_t*.py; needs --config.data.root)."""
+    c = base_config()
+    c.data.source = "crosstask"
+    c.data.horizon = horizon
+    return c
+
+
+def synthetic_config(horizon: int) -> ml_collections.ConfigDict:
+    """The built-in procedural-video world (configs/synthetic_t*.py)."""
+    c = base_config()
+    c.data.source = "synthetic"
+    c.data.horizon = horizon
+    c.train.num_epochs = 100  # the paper's 200 epochs at 1e-4 would not fit ~10 minutes on 2 CPU cores
+    c.train.learning_rate = 1e-3
+    return c
+
+
+def real_annotations_config(horizon: int) -> ml_collections.ConfigDict:
+    """CrossTask's real annotations in ../shared with generated features (configs/real_annotations_t*.py)."""
+    c = base_config()
+    c.data.source = "synthetic"
+    c.data.annotations = "../shared"
+    c.data.horizon = horizon
+    c.train.num_epochs = 40  # about 6,000 steps at batch 64, as many as the synthetic configs take
+    c.train.learning_rate = 1e-3
+    c.train.eval_every = 5
+    return c
+
+
 def ur5_config(horizon: int) -> ml_collections.ConfigDict:
     """The simulated UR5 reaching benchmark (configs/ur5_t*.py): rendered images, the conv encoder."""
     c = base_config()

@@ -26,17 +26,6 @@ from plate_jax.training import TrainState, create_train_state, make_model, train
 LABELS = {"sr": "SR %", "accuracy": "accuracy %", "miou": "mIoU % (per sample)"}
 
 
-def plan_set(model, params, data: PlanningSet, *, batch_size: int, **options) -> np.ndarray:
-    """The best plan [N, T] for every window of a planning set, in batches padded to one compiled shape."""
-    plans = []
-    for start in range(0, len(data), batch_size):
-        obs = data.obs[start : start + batch_size]
-        padded = np.concatenate([obs, np.repeat(obs[-1:], batch_size - len(obs), 0)]) if len(data) > batch_size else obs
-        result = planning.plan(model, params, padded[:, 0], padded[:, -1], horizon=data.horizon, **options)
-        plans.append(np.asarray(result.actions)[: len(obs)])
-    return np.concatenate(plans)
-
-
 def check_workdir(config: ml_collections.ConfigDict, workdir: Path) -> None:
     """The workdir exists and was trained with this config's model (the checkpoint's shapes)."""
     path = workdir / "config.json"
@@ -79,7 +68,7 @@ def train_ddn(config: ml_collections.ConfigDict, workdir: Path) -> tuple[baselin
 
 def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint: str | int = "best") -> dict:
     workdir = Path(workdir)
-    check_workdir(config, workdir)
+    check_workdir(config, workdir)  # before the data load, which can take a minute
     data = load_datasets(config.data)
     train, val, test = data.train, data.val, data.test
     model = make_model(config, train.num_actions)
@@ -87,7 +76,7 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
     if config.data.source == "ur5":
         return evaluate_reaching(config, workdir, train, model, {"params": state.params}, step)
     e, params = config.eval, {"params": state.params}
-    run = lambda m, p, d, **options: plan_set(m, p, d, batch_size=config.train.eval_batch_size, **options)  # noqa: E731
+    run = lambda m, p, d, **options: planning.plan_set(m, p, d, batch_size=config.train.eval_batch_size, **options)  # noqa: E731
     prior = jnp.asarray(planning.transition_log_prior(train.actions, train.num_actions))
     k = max(e.beam_sizes)
 
@@ -166,13 +155,8 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
         "methods": methods,
         "comparisons": differences,
     }
-    (workdir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    table = results_markdown(results)
-    (workdir / "results.md").write_text(table)
-    print(table)
-    written = figures.write_all(workdir, test, plans[headline], headline, e.num_examples)
-    if written:
-        print("figures: " + ", ".join(str(path) for path in written))
+    _write(workdir, results, results_markdown(results))
+    _print_figures(figures.write_all(workdir, test, plans[headline], headline, e.num_examples))
     return results
 
 
@@ -215,7 +199,8 @@ def evaluate_reaching(config, workdir: Path, train: PlanningSet, model, params, 
         for name, (_, _, success) in outcomes.items():
             success = np.asarray(success, np.float64)
             rows[name][appearance_set] = float(success.mean())
-            rows[name][f"{appearance_set}_interval"] = metrics.interval(np.array([success[i].mean() for i in indices]))
+            resampled = np.array([success[i].mean() for i in indices])
+            rows[name][f"{appearance_set}_interval"] = metrics.interval(resampled, e.level)
         shown[appearance_set] = (episodes, appearances, outcomes[f"PlaTe, beam {k}"][1])
     results = {
         "checkpoint": {"step": step, "ddn_best_step": ddn_step},
@@ -225,15 +210,22 @@ def evaluate_reaching(config, workdir: Path, train: PlanningSet, model, params, 
         "level": e.level,
         "methods": list(rows.values()),
     }
+    _write(workdir, results, reaching_markdown(results))
+    episodes, appearances, positions = shown["training"]
+    _print_figures(figures.write_reaching(workdir, episodes, appearances, positions, setup.image_size, e.num_examples))
+    return results
+
+
+def _write(workdir: Path, results: dict, table: str) -> None:
+    """WORKDIR/results.json and results.md, and the table printed."""
     (workdir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    table = reaching_markdown(results)
     (workdir / "results.md").write_text(table)
     print(table)
-    episodes, appearances, positions = shown["training"]
-    written = figures.write_reaching(workdir, episodes, appearances, positions, setup.image_size, e.num_examples)
-    if written:
-        print("figures: " + ", ".join(str(path) for path in written))
-    return results
+
+
+def _print_figures(paths: list[Path]) -> None:
+    if paths:
+        print("figures: " + ", ".join(str(path) for path in paths))
 
 
 def reaching_markdown(results: dict) -> str:

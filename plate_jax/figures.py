@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from plate_jax.data.pipeline import PlanningSet
+from plate_jax.envs import closed_loop, render
 
 
 def _figures_dir(workdir: Path) -> Path | None:
@@ -46,10 +48,7 @@ def write_reaching(workdir: Path, episodes, appearances, positions_ExT1x3, size:
 
 def episodes_figure(episodes, appearances, positions_ExT1x3, size: int, num_examples: int, out: Path) -> Path:
     """Start and goal images of a few episodes, the executed fingertip path drawn over the start image."""
-    import jax
     import matplotlib.pyplot as plt
-
-    from plate_jax.envs import closed_loop, render
 
     picks = np.arange(min(num_examples, len(episodes.start)))
     pick = lambda tree: jax.tree.map(lambda x: x[picks], tree)  # noqa: E731

@@ -62,6 +62,14 @@ def make_encoder(name: str, hidden: int, state_dim: int) -> nn.Module:
     return encoders[name](hidden, state_dim)
 
 
+def encode_sequence(encoder: nn.Module, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
+    """encoder(o_t, o_g) for every t of every sequence, in one batch: [B, N, S]."""
+    b, n = obs_BxNxO.shape[:2]
+    goal_BxNxO = jnp.broadcast_to(goal_BxO[:, None], obs_BxNxO.shape)
+    flat = lambda x: x.reshape(b * n, *x.shape[2:])  # noqa: E731
+    return encoder(flat(obs_BxNxO), flat(goal_BxNxO)).reshape(b, n, -1)
+
+
 def _unit_scale(s_BxS: jax.Array) -> jax.Array:
     """States with zero mean and unit variance over their L_s entries: the state loss can neither shrink nor inflate
     them, so its value compares across runs and with a constant predictor's."""
@@ -143,10 +151,7 @@ class PlanningTransformer(nn.Module):
 
     def encode(self, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
         """s_t = f(o_t, o_g) for every t: [B, N, S]."""
-        b, n = obs_BxNxO.shape[:2]
-        goal_BxNxO = jnp.broadcast_to(goal_BxO[:, None], obs_BxNxO.shape)
-        flat = lambda x: x.reshape(b * n, *x.shape[2:])  # noqa: E731
-        return self.state_encoder(flat(obs_BxNxO), flat(goal_BxNxO)).reshape(b, n, self.state_dim)
+        return encode_sequence(self.state_encoder, obs_BxNxO, goal_BxO)
 
     def step(self, states_BxQxS, prev_actions_BxQ, *, index=0, cache: Cache | None = None, deterministic=True):
         """Tokens at positions index..index+Q-1 (prev action -1 is BOS): next states, action logits, updated cache."""

@@ -21,6 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from plate_jax.data.pipeline import PlanningSet
+
 
 class Beams(NamedTuple):
     """The K best plans of a trajectory, best first; a score of -inf marks a slot with no plan (fewer than K exist)."""
@@ -142,6 +144,17 @@ def plan(
 
     beams = jax.vmap(one)(obs_start, obs_goal)
     return Plan(beams.actions[:, 0], beams.score[:, 0], beams.log_prob[:, 0], beams.states[:, 0], beams)
+
+
+def plan_set(model, params, data: PlanningSet, *, batch_size: int, **options) -> np.ndarray:
+    """The best plan [N, T] for every window of a planning set, in batches padded to one compiled shape."""
+    plans = []
+    for start in range(0, len(data), batch_size):
+        obs = data.obs[start : start + batch_size]
+        padded = np.concatenate([obs, np.repeat(obs[-1:], batch_size - len(obs), 0)]) if len(data) > batch_size else obs
+        result = plan(model, params, padded[:, 0], padded[:, -1], horizon=data.horizon, **options)
+        plans.append(np.asarray(result.actions)[: len(obs)])
+    return np.concatenate(plans)
 
 
 def transition_log_prior(actions_NxT: np.ndarray, num_actions: int, smoothing: float = 1.0) -> np.ndarray:

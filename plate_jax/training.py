@@ -129,14 +129,12 @@ def _add(total: dict | None, sums: dict) -> dict:
 
 def evaluate(state: TrainState, model: PlanningTransformer, data: PlanningSet, batch_size: int) -> dict[str, float]:
     """Teacher-forced loss terms and greedy-planning SR / accuracy / per-sample mIoU on a planning set."""
-    total, plans = None, []
+    total = None
     for batch in batches(data, batch_size, seed=0, epoch=0, shuffle=False, drop_remainder=False):
         total = _add(total, eval_step(state, batch))
-        obs = batch["obs"]
-        greedy = planning.plan(model, {"params": state.params}, obs[:, 0], obs[:, -1], horizon=data.horizon)
-        plans.append(greedy.actions)
     result = normalise(total, data.horizon)
-    result.update(plan_metrics.plan_metrics(np.concatenate(plans), data.actions))
+    greedy = planning.plan_set(model, {"params": state.params}, data, batch_size=batch_size)
+    result.update(plan_metrics.plan_metrics(greedy, data.actions))
     return result
 
 

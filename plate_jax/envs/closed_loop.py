@@ -111,10 +111,11 @@ def run(
             position = jax.vmap(lambda p, a, k: reacher.step(env, p, a, k))(
                 position, action, jax.random.split(jax.random.fold_in(step_key, t), len(action))
             )
-            keys = jax.random.split(jax.random.fold_in(replan_key, t), len(action))
-            images = jax.vmap(lambda tip, block, a, k: render.render(tip, block, a, k, size))(
-                position, episodes.block, appearances, keys
-            )
+            if t + 1 < horizon:  # the image the next plan starts from
+                keys = jax.random.split(jax.random.fold_in(replan_key, t), len(action))
+                images = jax.vmap(lambda tip, block, a, k: render.render(tip, block, a, k, size))(
+                    position, episodes.block, appearances, keys
+                )
             taken.append(action)
             positions.append(position)
         actions, positions = jnp.stack(taken, 1), jnp.stack(positions, 1)

@@ -81,13 +81,18 @@ def _hsv_to_rgb(h, s, v):
     return v[..., None] - v[..., None] * s[..., None] * jnp.clip(jnp.minimum(k, 4.0 - k), 0.0, 1.0)
 
 
-def camera_rays(appearance: Appearance, size: int) -> jax.Array:
-    """Unit ray directions [size, size, 3] through the pixel centres, row 0 at the top."""
+def _camera_axes(appearance: Appearance) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Unit forward, right and up vectors of the camera (z is up in the world)."""
     forward = appearance.target - appearance.eye
     forward /= jnp.linalg.norm(forward)
     right = jnp.cross(forward, jnp.array([0.0, 0.0, 1.0]))
     right /= jnp.linalg.norm(right)
-    up = jnp.cross(right, forward)
+    return forward, right, jnp.cross(right, forward)
+
+
+def camera_rays(appearance: Appearance, size: int) -> jax.Array:
+    """Unit ray directions [size, size, 3] through the pixel centres, row 0 at the top."""
+    forward, right, up = _camera_axes(appearance)
     scale = jnp.tan(FOV / 2)
     coords = (jnp.arange(size) + 0.5) / size * 2 - 1  # -1..1
     x, y = jnp.meshgrid(coords * scale, -coords * scale)
@@ -97,11 +102,7 @@ def camera_rays(appearance: Appearance, size: int) -> jax.Array:
 
 def project(appearance: Appearance, point_3: jax.Array, size: int) -> jax.Array:
     """The pixel (row, column) where a world point appears: the inverse of camera_rays."""
-    forward = appearance.target - appearance.eye
-    forward /= jnp.linalg.norm(forward)
-    right = jnp.cross(forward, jnp.array([0.0, 0.0, 1.0]))
-    right /= jnp.linalg.norm(right)
-    up = jnp.cross(right, forward)
+    forward, right, up = _camera_axes(appearance)
     d = point_3 - appearance.eye
     scale = jnp.tan(FOV / 2)
     x, y = (d @ right) / (d @ forward) / scale, (d @ up) / (d @ forward) / scale
