@@ -8,6 +8,7 @@ import sys
 from absl import app, flags, logging
 from ml_collections import config_flags
 
+from plate_jax import distributed
 from plate_jax.data.crosstask import ReleaseFormatError
 from plate_jax.training import TrainingDiverged, train_and_evaluate
 
@@ -19,6 +20,7 @@ flags.mark_flags_as_required(["config", "workdir"])
 def main(argv):
     del argv
     logging.set_verbosity(logging.WARNING)  # Orbax logs every save at INFO
+    distributed.initialize(flags.FLAGS.config)
     try:
         train_and_evaluate(flags.FLAGS.config, flags.FLAGS.workdir)
     except (ValueError, FileNotFoundError, FileExistsError, ReleaseFormatError, TrainingDiverged) as error:

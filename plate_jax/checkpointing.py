@@ -43,8 +43,28 @@ class Checkpoints:
         return self.best.best_step()
 
     def restore(self, which: str | int, target):
-        """Restore into the structure of `target` (a state or its jax.ShapeDtypeStruct tree): 'latest', 'best', or
-        a step kept in either."""
+        """Restore into the structure and shardings of `target` (a state or its jax.ShapeDtypeStruct tree):
+        'latest', 'best', or a step kept in either. Any device count or process count may have saved it."""
+        manager, step = self._find(which)
+        differences = _shape_differences(manager.item_metadata(step).tree, serialization.to_state_dict(target))
+        if differences:
+            raise ValueError(
+                f"the checkpoint at step {step} in {manager.directory} does not fit this model: "
+                + "; ".join(differences)
+            )
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
+        return manager.restore(step, args=ocp.args.StandardRestore(abstract))
+
+    def read(self, which: str | int = "latest") -> dict:
+        """The saved state as a plain dict of arrays on this process's first device, without a target."""
+        manager, step = self._find(which)
+        device = jax.sharding.make_single_device_sharding(jax.local_devices()[0])
+        abstract = jax.tree.map(
+            lambda leaf: jax.ShapeDtypeStruct(leaf.shape, leaf.dtype, sharding=device), manager.item_metadata(step).tree
+        )
+        return manager.restore(step, args=ocp.args.StandardRestore(abstract))
+
+    def _find(self, which: str | int) -> tuple[ocp.CheckpointManager, int]:
         if isinstance(which, int):
             manager = self.latest if which in self.latest.all_steps() else self.best
             step = which if which in manager.all_steps() else None
@@ -54,14 +74,7 @@ class Checkpoints:
         if step is None:
             kept = sorted({*self.latest.all_steps(), *self.best.all_steps()})
             raise FileNotFoundError(f"no {which} checkpoint in {manager.directory.parent} (steps kept: {kept})")
-        differences = _shape_differences(manager.item_metadata(step).tree, serialization.to_state_dict(target))
-        if differences:
-            raise ValueError(
-                f"the checkpoint at step {step} in {manager.directory} does not fit this model: "
-                + "; ".join(differences)
-            )
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
-        return manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        return manager, step
 
     def close(self) -> None:
         """Wait for pending saves and release the managers."""

@@ -53,11 +53,18 @@ def base_config() -> ml_collections.ConfigDict:
     c.train.num_epochs = 200  # paper
     c.train.batch_size = 64  # global batch, split over devices
     c.train.learning_rate = 1e-4  # Adam, constant (paper)
-    c.train.num_devices = 0  # data-parallel devices; 0 = all local devices
+    c.train.num_devices = 0  # data-parallel devices: 0 = all devices of all processes; N = the first N (one process)
     c.train.eval_every = 10  # validate (and offer the best checkpoint) every this many epochs
     c.train.log_every = 50  # log training metrics every this many steps
     c.train.keep_checkpoints = 3  # latest checkpoints kept besides the best
     c.train.eval_batch_size = 1024  # planning batch for validation and test
+    c.train.augment_shift = 0  # images: shift each training window by up to this many pixels (0: off)
+    c.train.augment_colour = False  # images: permute, scale and offset each training window's colour channels
+
+    c.distributed = ml_collections.ConfigDict()  # several processes (plate_jax.distributed); empty: the environment's
+    c.distributed.coordinator_address = ""  # host:port of process 0 (else JAX_COORDINATOR_ADDRESS, SLURM, Open MPI)
+    c.distributed.num_processes = 0  # 0: JAX_NUM_PROCESSES or the scheduler's count
+    c.distributed.process_id = -1  # -1: JAX_PROCESS_ID or the scheduler's rank
 
     c.eval = ml_collections.ConfigDict()
     c.eval.beam_sizes = (1, 3, 5, 10)  # PlaTe is planned at each; the largest is the headline beam
@@ -107,8 +114,10 @@ def ur5_config(horizon: int) -> ml_collections.ConfigDict:
     c.data.source = "ur5"
     c.data.horizon = horizon
     c.model.encoder = "conv"  # 128x128 RGB start / current and goal images
-    c.train.num_epochs = 30  # about 900 steps at batch 64 on 1,900 windows (T = 3)
+    c.train.num_epochs = 40  # about 1,160 steps at batch 64 on 1,861 windows (T = 3)
     c.train.learning_rate = 1e-3
     c.train.eval_every = 5
     c.train.eval_batch_size = 256  # 256 windows of 4-5 images
+    c.train.augment_shift = 6  # without augmentation the encoder memorises the 100 training appearances
+    c.train.augment_colour = True
     return c

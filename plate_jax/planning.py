@@ -20,6 +20,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from plate_jax.data.pipeline import PlanningSet
 
@@ -146,12 +147,17 @@ def plan(
     return Plan(beams.actions[:, 0], beams.score[:, 0], beams.log_prob[:, 0], beams.states[:, 0], beams)
 
 
-def plan_set(model, params, data: PlanningSet, *, batch_size: int, **options) -> np.ndarray:
-    """The best plan [N, T] for every window of a planning set, in batches padded to one compiled shape."""
+def plan_set(model, params, data: PlanningSet, *, batch_size: int, devices=None, **options) -> np.ndarray:
+    """The best plan [N, T] for every window of a planning set: batches padded to one compiled shape (a multiple of
+    the device count) and sharded over `devices` (default: this process's), parameters replicated."""
+    mesh = Mesh(np.array(jax.local_devices() if devices is None else devices), ("data",))
+    params = jax.device_put(params, NamedSharding(mesh, PartitionSpec()))
+    rows = NamedSharding(mesh, PartitionSpec("data"))
+    size = -(-min(batch_size, len(data)) // mesh.size) * mesh.size
     plans = []
-    for start in range(0, len(data), batch_size):
-        obs = data.obs[start : start + batch_size]
-        padded = np.concatenate([obs, np.repeat(obs[-1:], batch_size - len(obs), 0)]) if len(data) > batch_size else obs
+    for start in range(0, len(data), size):
+        obs = data.obs[start : start + size]
+        padded = jax.device_put(np.concatenate([obs, np.repeat(obs[-1:], size - len(obs), 0)]), rows)
         result = plan(model, params, padded[:, 0], padded[:, -1], horizon=data.horizon, **options)
         plans.append(np.asarray(result.actions)[: len(obs)])
     return np.concatenate(plans)

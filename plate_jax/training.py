@@ -7,7 +7,6 @@ epoch boundary ends with exactly the parameters of an uninterrupted run.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import time
 from pathlib import Path
@@ -22,12 +21,13 @@ from flax.training import train_state
 from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
+from plate_jax import distributed, planning
 from plate_jax import metrics as plan_metrics
-from plate_jax import planning
+from plate_jax.augment import augment_windows
 from plate_jax.baselines import DDN
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
-from plate_jax.data.pipeline import Batch, PlanningSet, batches, device_split
+from plate_jax.data.pipeline import Batch, PlanningSet, batches
 from plate_jax.losses import plate_loss
 from plate_jax.model import PlanningTransformer
 
@@ -45,8 +45,17 @@ class LossWeights:
     state_target_gradient: bool = True
 
 
+@dataclasses.dataclass(frozen=True)
+class Augmentation:
+    """Image windows only (plate_jax.augment): a shift of up to `shift` pixels, and with `colour` a colour change."""
+
+    shift: int = 0
+    colour: bool = False
+
+
 class TrainState(train_state.TrainState):
     loss: LossWeights = struct.field(pytree_node=False, default=LossWeights())
+    augmentation: Augmentation = struct.field(pytree_node=False, default=Augmentation())
 
 
 def make_model(config: ml_collections.ConfigDict, num_actions: int) -> PlanningTransformer | DDN:
@@ -62,6 +71,11 @@ def make_model(config: ml_collections.ConfigDict, num_actions: int) -> PlanningT
 
 def create_train_state(config, model: PlanningTransformer, obs_shape, obs_dtype, rng: jax.Array) -> TrainState:
     horizon = config.data.horizon
+    augmentation = Augmentation(config.train.augment_shift, config.train.augment_colour)
+    if augmentation != Augmentation() and len(obs_shape) != 3:
+        raise ValueError(
+            f"train.augment_shift / train.augment_colour apply to image observations [H, W, C]; these are {obs_shape}"
+        )
     obs = jnp.zeros((1, horizon + 1, *obs_shape), obs_dtype)
     params = model.init(rng, obs, jnp.zeros((1, horizon), jnp.int32))["params"]
     return TrainState.create(
@@ -69,6 +83,7 @@ def create_train_state(config, model: PlanningTransformer, obs_shape, obs_dtype,
         params=params,
         tx=optax.adam(config.train.learning_rate),
         loss=LossWeights(**config.loss),
+        augmentation=augmentation,
     )
 
 
@@ -93,6 +108,9 @@ def train_step(
     rng = jax.random.fold_in(rng, state.step)
     if axis_name is not None:
         rng = jax.random.fold_in(rng, jax.lax.axis_index(axis_name))
+    if state.augmentation != Augmentation():
+        obs = augment_windows(batch["obs"], jax.random.fold_in(rng, 1), **dataclasses.asdict(state.augmentation))
+        batch = {**batch, "obs": obs}
     grad_fn = jax.value_and_grad(lambda p: _loss_terms(state, p, batch, {"dropout": rng}, False), has_aux=True)
     (_, terms), grads = grad_fn(state.params)
     sums = _sums(terms)
@@ -118,11 +136,6 @@ def normalise(sums: dict, horizon: int) -> dict[str, float]:
     return out
 
 
-def replicate(tree, num_devices: int):
-    """A leading device axis on every leaf, as host arrays that jax.pmap shards (restored leaves may be committed)."""
-    return jax.tree.map(lambda x: np.broadcast_to(np.asarray(x), (num_devices, *np.shape(x))), tree)
-
-
 def _add(total: dict | None, sums: dict) -> dict:
     return sums if total is None else jax.tree.map(jnp.add, total, sums)
 
@@ -139,10 +152,13 @@ def evaluate(state: TrainState, model: PlanningTransformer, data: PlanningSet, b
 
 
 class _Log:
-    """metrics.jsonl (deterministic content: no wall-clock times) and TensorBoard scalars."""
+    """metrics.jsonl (deterministic content: no wall-clock times) and TensorBoard scalars; written by process 0."""
 
     def __init__(self, workdir: Path, resume_step: int):
+        self.enabled = jax.process_index() == 0
         self.path = workdir / "metrics.jsonl"
+        if not self.enabled:
+            return
         kept = []
         if self.path.exists():  # drop what a killed run logged after its last checkpoint
             kept = [line for line in self.path.read_text().splitlines() if json.loads(line)["step"] <= resume_step]
@@ -150,76 +166,90 @@ class _Log:
         self.writer = SummaryWriter(str(workdir / "tensorboard"))
 
     def write(self, step: int, split: str, values: dict[str, float]) -> None:
+        if not self.enabled:
+            return
         with self.path.open("a") as f:
             f.write(json.dumps({"step": step, "split": split, **values}) + "\n")
         for key, value in values.items():
             self.writer.add_scalar(f"{split}/{key}", value, step)
 
     def close(self) -> None:
-        self.writer.close()
+        if self.enabled:
+            self.writer.close()
+
+
+# Fields that may change between a run and its resume: the length, and how it is spread over devices and processes.
+_RESUMABLE = {
+    "train": ("num_epochs", "num_devices"),
+    "distributed": ("coordinator_address", "num_processes", "process_id"),
+}
 
 
 def _check_config(config: ml_collections.ConfigDict, workdir: Path) -> None:
-    """Write config.json; a workdir trained with another config (num_epochs aside) is refused."""
+    """Write config.json (process 0); a workdir trained with another config (_RESUMABLE aside) is refused."""
     path = workdir / "config.json"
     current = json.loads(config.to_json())
     if path.exists():
         saved = json.loads(path.read_text())
         for c in (saved, current):
-            c["train"].pop("num_epochs")
+            for section, fields in _RESUMABLE.items():
+                for field in fields:
+                    c.get(section, {}).pop(field, None)
         if saved != current:
             raise ValueError(f"{workdir} holds a run with a different config ({path}); use a new --workdir")
-    path.write_text(config.to_json(indent=2) + "\n")
+    if jax.process_index() == 0:
+        path.write_text(config.to_json(indent=2) + "\n")
 
 
 def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -> dict:
-    """Train, validate every eval_every epochs, keep checkpoints, write train_results.json for the best checkpoint."""
+    """Train, validate every eval_every epochs, keep checkpoints, write train_results.json for the best checkpoint.
+
+    Data-parallel over all devices of all processes (plate_jax.distributed); process 0 writes logs and results.
+    """
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
+    primary = jax.process_index() == 0
     data: Datasets = load_datasets(config.data)
-    print(data.report)
+    if primary:
+        print(data.report)
     if len(data.train) < config.train.batch_size:
         raise ValueError(f"train.batch_size={config.train.batch_size} exceeds the {len(data.train)} training windows")
     _check_config(config, workdir)
+    mesh = distributed.data_mesh(config.train.num_devices)
+    if config.train.batch_size % mesh.size:
+        raise ValueError(f"train.batch_size={config.train.batch_size} does not split over {mesh.size} devices")
 
     model = make_model(config, data.train.num_actions)
     init_rng, dropout_rng = jax.random.split(jax.random.key(config.seed))
     state = create_train_state(config, model, data.train.obs_shape, data.train.obs.dtype, init_rng)
+    state = distributed.replicate(mesh, state)
     checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
     if checkpoints.latest_step() is not None:
         state = checkpoints.restore("latest", state)
-        print(f"resumed from step {int(state.step)} in {workdir / 'checkpoints'}")
+        if primary:
+            print(f"resumed from step {int(state.step)} in {workdir / 'checkpoints'}")
     steps_per_epoch = len(data.train) // config.train.batch_size
     start_epoch = int(state.step) // steps_per_epoch
     log = _Log(workdir, int(state.step))
-
-    num_devices = config.train.num_devices or jax.local_device_count()
-    if config.train.batch_size % num_devices:
-        raise ValueError(f"train.batch_size={config.train.batch_size} does not split over {num_devices} devices")
-    if num_devices > 1:
-        devices = jax.local_devices()[:num_devices]
-        step_fn = jax.pmap(
-            functools.partial(train_step, axis_name="batch"),
-            axis_name="batch",
-            in_axes=(0, 0, None),
-            devices=devices,
-            donate_argnums=0,
-        )
-        state = replicate(state, num_devices)
-        prepare, unreplicate = (lambda b: device_split(b, num_devices)), (lambda s: jax.tree.map(lambda x: x[0], s))
-    else:
-        step_fn = jax.jit(train_step, donate_argnums=0)
-        prepare = unreplicate = lambda x: x
+    # One global-batch step: the dropout key depends on the step only, so no result depends on the device count.
+    step_fn = jax.jit(lambda state, batch: train_step(state, batch, dropout_rng), donate_argnums=0)
 
     horizon, start_time, trained = config.data.horizon, time.perf_counter(), 0
-    progress = tqdm(total=steps_per_epoch * config.train.num_epochs, initial=int(start_epoch * steps_per_epoch))
+    total = steps_per_epoch * config.train.num_epochs
+    progress = tqdm(total=total, initial=int(start_epoch * steps_per_epoch), disable=not primary)
     try:
         for epoch in range(start_epoch, config.train.num_epochs):
             epoch_sums, window = None, None
-            epoch_batches = batches(data.train, config.train.batch_size, seed=config.seed, epoch=epoch)
+            epoch_batches = batches(
+                data.train,
+                config.train.batch_size,
+                seed=config.seed,
+                epoch=epoch,
+                process_index=jax.process_index(),
+                process_count=jax.process_count(),
+            )
             for i, batch in enumerate(epoch_batches):
-                state, sums = step_fn(state, prepare(batch), dropout_rng)
-                sums = unreplicate(sums)
+                state, sums = step_fn(state, distributed.global_batch(mesh, batch))
                 epoch_sums, window = _add(epoch_sums, sums), _add(window, sums)
                 step = epoch * steps_per_epoch + i + 1
                 progress.update()
@@ -238,9 +268,9 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -
                 )
             val = None
             if (epoch + 1) % config.train.eval_every == 0 or epoch + 1 == config.train.num_epochs:
-                val = evaluate(unreplicate(state), model, data.val, config.train.eval_batch_size)
+                val = evaluate(distributed.to_host(state), model, data.val, config.train.eval_batch_size)
                 log.write(step, "val", val)
-            checkpoints.save(step, unreplicate(state), val)
+            checkpoints.save(step, state, val)
     finally:
         progress.close()
         checkpoints.close()
@@ -248,7 +278,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -
     seconds = time.perf_counter() - start_time
 
     checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
-    best = checkpoints.restore("best", unreplicate(state))
+    best = distributed.to_host(checkpoints.restore("best", state))
     results = {
         "best_step": checkpoints.best_step(),
         "val": evaluate(best, model, data.val, config.train.eval_batch_size),
@@ -259,8 +289,9 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -
         "train_samples_per_second": trained / seconds if trained else None,
     }
     checkpoints.close()
-    (workdir / "train_results.json").write_text(json.dumps(results, indent=2) + "\n")
-    print(results_table(results, horizon))
+    if primary:
+        (workdir / "train_results.json").write_text(json.dumps(results, indent=2) + "\n")
+        print(results_table(results, horizon))
     return results
 
 

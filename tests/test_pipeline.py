@@ -47,13 +47,15 @@ def test_rows_stay_together_and_remainder_is_optional():
     np.testing.assert_array_equal(unshuffled, np.arange(10))
 
 
-def test_process_shards_reassemble_the_global_batch():
-    batch = next(pipeline.batches(planning_set(n=12), 12, seed=0, epoch=0))
-    shards = [pipeline.process_shard(batch, p, 3) for p in range(3)]
-    for key in batch:
-        np.testing.assert_array_equal(np.concatenate([s[key] for s in shards]), batch[key])
-    with pytest.raises(ValueError, match="global batch of 12 does not split evenly over 5 processes"):
-        pipeline.process_shard(batch, 0, 5)
+def test_process_shares_reassemble_the_global_batch():
+    data = planning_set(n=12)
+    whole = list(pipeline.batches(data, 6, seed=0, epoch=1))
+    shares = [list(pipeline.batches(data, 6, seed=0, epoch=1, process_index=p, process_count=3)) for p in range(3)]
+    for i, batch in enumerate(whole):
+        for key in batch:
+            np.testing.assert_array_equal(np.concatenate([s[i][key] for s in shares]), batch[key])
+    with pytest.raises(ValueError, match="global batch of 6 does not split evenly over 4 processes"):
+        next(pipeline.batches(data, 6, seed=0, epoch=0, process_count=4))
 
 
 def test_device_split_matches_local_devices():

@@ -11,10 +11,9 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
-from tiny import TINY, tiny_config
+from tiny import TINY, final_params, tiny_config
 
 from plate_jax import training
-from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import load_datasets
 from plate_jax.data.pipeline import batches, device_split
 
@@ -24,13 +23,6 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def cache_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("worlds")
-
-
-def final_params(workdir):
-    checkpoints = Checkpoints(Path(workdir) / "checkpoints")
-    params = checkpoints.latest.restore(checkpoints.latest_step())["params"]
-    checkpoints.close()
-    return params
 
 
 def assert_trees_equal(a, b):
@@ -55,7 +47,7 @@ def test_two_devices_match_one_device(cache_dir):
     multi = jax.pmap(
         lambda s, b, r: training.train_step(s, b, r, axis_name="batch"), axis_name="batch", in_axes=(0, 0, None)
     )
-    one, two = state, training.replicate(state, 2)
+    one, two = state, jax.tree.map(lambda x: np.stack([np.asarray(x)] * 2), state)
     for batch in list(batches(data.train, 8, seed=0, epoch=0))[:4]:
         one, sums_one = single(one, batch, rng)
         two, sums_two = multi(two, device_split(batch, 2), rng)

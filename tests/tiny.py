@@ -1,5 +1,8 @@
 """A tiny synthetic-world config that trains in seconds, for the training and evaluation tests."""
 
+from pathlib import Path
+
+from plate_jax.checkpointing import Checkpoints
 from plate_jax.config import base_config
 
 TINY = {
@@ -30,3 +33,10 @@ def tiny_config(cache_dir, **overrides):
         node[leaf] = value
     config.lock()
     return config
+
+
+def final_params(workdir):
+    checkpoints = Checkpoints(Path(workdir) / "checkpoints")
+    params = checkpoints.read("latest")["params"]
+    checkpoints.close()
+    return params

@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import shutil
+import tempfile
 from pathlib import Path
 
 from plate_jax.data import crosstask, synthetic, ur5
@@ -81,7 +83,11 @@ def generated_features(annotations_root: Path, features: synthetic.FeatureConfig
     out = cache_dir / f"features-{hashlib.sha256(key.encode()).hexdigest()[:12]}"
     if not out.exists():
         print(f"generating features for the annotations in {annotations_root} into {out} (first use)")
-        tmp = out.with_name(out.name + ".tmp")
-        synthetic.synthesize_features(annotations_root, tmp, features, progress=True)
-        tmp.rename(out)
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=cache_dir))
+        try:
+            synthetic.synthesize_features(annotations_root, staging, features, progress=True)
+            synthetic.publish(staging, out)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
     return out

@@ -96,27 +96,31 @@ def epoch_order(num_examples: int, seed: int, epoch: int) -> np.ndarray:
 
 
 def batches(
-    data: PlanningSet, batch_size: int, *, seed: int, epoch: int, shuffle: bool = True, drop_remainder: bool = True
+    data: PlanningSet,
+    batch_size: int,
+    *,
+    seed: int,
+    epoch: int,
+    shuffle: bool = True,
+    drop_remainder: bool = True,
+    process_index: int = 0,
+    process_count: int = 1,
 ) -> Iterator[Batch]:
-    """Global batches of one epoch. Without `drop_remainder` the last batch may be smaller than `batch_size`."""
+    """Batches of one epoch: of each global batch of `batch_size`, the rows p*B/P .. (p+1)*B/P of process p (all
+    rows for one process), gathered alone. Without `drop_remainder` the last batch may be smaller."""
     if batch_size <= 0:
         raise ValueError(f"batch_size must be positive, got {batch_size}")
+    if batch_size % process_count:
+        raise ValueError(f"global batch of {batch_size} does not split evenly over {process_count} processes")
+    if process_count > 1 and not drop_remainder:
+        raise ValueError("batches split over processes must drop the remainder (every process needs a full share)")
     order = epoch_order(len(data), seed, epoch) if shuffle else np.arange(len(data))
     stop = len(order) - len(order) % batch_size if drop_remainder else len(order)
+    share = batch_size // process_count
     arrays = data.arrays()
     for begin in range(0, stop, batch_size):
-        index = order[begin : begin + batch_size]
+        index = order[begin : begin + batch_size][process_index * share : (process_index + 1) * share]
         yield {key: value[index] for key, value in arrays.items()}
-
-
-def process_shard(batch: Batch, process_index: int, process_count: int) -> Batch:
-    """This process's contiguous slice of a global batch (rows p*B/P .. (p+1)*B/P)."""
-    size = _leading_size(batch)
-    if size % process_count:
-        raise ValueError(f"global batch of {size} does not split evenly over {process_count} processes")
-    per_process = size // process_count
-    begin = process_index * per_process
-    return {key: value[begin : begin + per_process] for key, value in batch.items()}
 
 
 def device_split(batch: Batch, num_devices: int) -> Batch:

@@ -91,10 +91,20 @@ def generate_world(out: str | Path, world: WorldConfig = WorldConfig(), features
     try:
         _write_release(staging / "crosstask_release", world)
         synthesize_features(staging, staging / "crosstask_features", features)
-        os.replace(staging, out)
+        publish(staging, out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return out
+
+
+def publish(staging: Path, out: Path) -> None:
+    """Rename a finished folder into place. If another process (one of a multi-process run) got there first with
+    the same deterministic content, theirs is kept and ours is dropped by the caller."""
+    try:
+        os.replace(staging, out)
+    except OSError:
+        if not out.is_dir():
+            raise
 
 
 def synthesize_features(

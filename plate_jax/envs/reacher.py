@@ -13,11 +13,11 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 ACTIONS = ("None", "Up", "Down", "Left", "Right", "Forward", "Backward")
-DIRECTIONS_7x3 = jnp.array(
-    [[0, 0, 0], [0, 0, 1], [0, 0, -1], [-1, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0]], jnp.float32
-)
+# numpy, not jnp: importing the package must not start a JAX backend (jax.distributed.initialize comes first).
+DIRECTIONS_7x3 = np.array([[0, 0, 0], [0, 0, 1], [0, 0, -1], [-1, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0]], np.float32)
 
 # UR5 (CB3) DH lengths, m: shoulder height d1, upper arm a2, forearm a3; the wrist (d5 + d6) is a vertical tool.
 D1, A2, A3, TOOL = 0.089159, 0.425, 0.39225, 0.09465 + 0.0823
@@ -50,7 +50,7 @@ class Episode(NamedTuple):
 
 def step(config: ReacherConfig, position_3: jax.Array, action: jax.Array, key: jax.Array) -> jax.Array:
     """The fingertip after one action: a move of step_size plus noise, clipped to the box; None stays put."""
-    move = DIRECTIONS_7x3[action] * config.step_size
+    move = jnp.asarray(DIRECTIONS_7x3)[action] * config.step_size
     noise = jnp.where(action == 0, 0.0, config.noise) * jax.random.normal(key, (3,))
     return jnp.clip(position_3 + move + noise, jnp.array(config.low), jnp.array(config.high))
 

@@ -1,0 +1,35 @@
+"""Training-time image augmentation: one random shift and one random colour transform per window.
+
+All frames of a window (the observations and the goal) get the same transform, so what changes between them, the
+arm's motion, is kept while the appearance the network could memorise (where the scene sits in the frame, its colours)
+varies from step to step. On the simulated UR5 world this is what stops the image encoder from memorising its 100
+training appearances (see configs/ur5_t3.py).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+GAIN = (0.6, 1.4)  # per-channel gain range
+OFFSET = 40.0  # per-channel offset range, +-, in 0-255 units
+
+
+def augment_windows(obs_BxNxHxWxC: jax.Array, key: jax.Array, *, shift: int, colour: bool) -> jax.Array:
+    """float32 windows: each translated by up to `shift` pixels (edge padded) and, with `colour`, its channels
+    permuted, scaled by a gain in GAIN and offset by up to OFFSET, clipped to [0, 255]."""
+    b, n, h, w, c = obs_BxNxHxWxC.shape
+    shift_key, perm_key, gain_key, offset_key = jax.random.split(key, 4)
+    x = obs_BxNxHxWxC.astype(jnp.float32)
+    if shift:
+        padded = jnp.pad(x, ((0, 0), (0, 0), (shift, shift), (shift, shift), (0, 0)), mode="edge")
+        corner_Bx2 = jax.random.randint(shift_key, (b, 2), 0, 2 * shift + 1)
+        crop = lambda window, yx: jax.lax.dynamic_slice(window, (0, yx[0], yx[1], 0), (n, h, w, c))  # noqa: E731
+        x = jax.vmap(crop)(padded, corner_Bx2)
+    if colour:
+        perm_BxC = jax.vmap(lambda k: jax.random.permutation(k, c))(jax.random.split(perm_key, b))
+        x = jnp.take_along_axis(x, perm_BxC[:, None, None, None, :], axis=-1)
+        gain = jax.random.uniform(gain_key, (b, 1, 1, 1, c), minval=GAIN[0], maxval=GAIN[1])
+        offset = jax.random.uniform(offset_key, (b, 1, 1, 1, c), minval=-OFFSET, maxval=OFFSET)
+        x = jnp.clip(x * gain + offset, 0.0, 255.0)
+    return x

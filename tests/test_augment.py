@@ -1,0 +1,73 @@
+"""Augmentation changes a window's appearance, never what differs between its frames."""
+
+import jax
+import numpy as np
+import pytest
+from tiny import tiny_config
+
+from plate_jax import training
+from plate_jax.augment import GAIN, OFFSET, augment_windows
+
+
+def dots(batch=16, frames=3, size=24):
+    """Frame n of window b: black with one white pixel at (8 + n, 8 + b % 5)."""
+    obs = np.zeros((batch, frames, size, size, 3), np.uint8)
+    for b in range(batch):
+        for n in range(frames):
+            obs[b, n, 8 + n, 8 + b % 5] = 255
+    return obs
+
+
+def bright_pixels(frame):
+    return np.argwhere(frame.max(-1) > 200)
+
+
+def test_no_augmentation_is_the_identity():
+    obs = dots()
+    np.testing.assert_array_equal(augment_windows(obs, jax.random.key(0), shift=0, colour=False), obs)
+
+
+def test_a_shift_moves_every_frame_of_a_window_alike_and_within_bounds():
+    obs, shift = dots(), 4
+    out = np.asarray(augment_windows(obs, jax.random.key(1), shift=shift, colour=False))
+    offsets = set()
+    for b in range(len(obs)):
+        moves = [tuple(bright_pixels(out[b, n])[0] - bright_pixels(obs[b, n])[0]) for n in range(obs.shape[1])]
+        assert len(set(moves)) == 1, f"window {b}: frames moved differently {moves}"
+        assert max(map(abs, moves[0])) <= shift
+        offsets.add(moves[0])
+    assert len(offsets) > 4  # windows get different shifts
+
+
+def test_colour_is_one_transform_per_window_within_its_ranges():
+    rng = np.random.default_rng(0)
+    frame = rng.integers(60, 200, (8, 1, 10, 10, 3)).astype(np.uint8)
+    obs = np.repeat(frame, 3, axis=1)  # identical frames stay identical
+    out = np.asarray(augment_windows(obs, jax.random.key(2), shift=0, colour=True))
+    np.testing.assert_array_equal(out[:, 0], out[:, 1])
+    np.testing.assert_array_equal(out[:, 0], out[:, 2])
+    assert out.min() >= 0 and out.max() <= 255
+    for b in range(len(obs)):  # each output channel is an affine map of one input channel, in range
+        x, y = obs[b, 0].reshape(-1, 3).astype(np.float64), out[b, 0].reshape(-1, 3)
+        for c in range(3):
+            inside = (y[:, c] > 0) & (y[:, c] < 255)  # not clipped
+            fits = [np.polyfit(x[inside, source], y[inside, c], 1) for source in range(3)]
+            errors = [np.abs(np.polyval(f, x[inside, s]) - y[inside, c]).max() for s, f in enumerate(fits)]
+            gain, offset = fits[int(np.argmin(errors))]
+            assert min(errors) < 1e-3 and GAIN[0] <= gain <= GAIN[1] and abs(offset) <= OFFSET
+    assert not np.allclose(out[0], out[1] * obs[0].mean() / obs[1].mean())  # windows differ
+
+
+@pytest.mark.parametrize("shift, colour", [(3, False), (0, True), (3, True)])
+def test_same_key_same_windows(shift, colour):
+    obs = dots()
+    a = augment_windows(obs, jax.random.key(3), shift=shift, colour=colour)
+    np.testing.assert_array_equal(a, augment_windows(obs, jax.random.key(3), shift=shift, colour=colour))
+    assert not np.array_equal(a, augment_windows(obs, jax.random.key(4), shift=shift, colour=colour))
+
+
+def test_augmenting_feature_vectors_is_refused(tmp_path):
+    config = tiny_config(tmp_path, **{"train.augment_shift": 2})
+    model = training.make_model(config, num_actions=10)
+    with pytest.raises(ValueError, match=r"apply to image observations \[H, W, C\]; these are \(16,\)"):
+        training.create_train_state(config, model, (16,), np.float32, jax.random.key(0))

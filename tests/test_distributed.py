@@ -1,0 +1,133 @@
+"""Data parallelism: 2 processes on localhost (JAX's distributed runtime, gloo CPU collectives) train like 1 process,
+their checkpoints resume on another device count, and sharded planning returns the plans of one device."""
+
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+from tiny import TINY, final_params, tiny_config
+
+from plate_jax import distributed, planning, training
+from plate_jax.data import load_datasets
+
+ROOT = Path(__file__).resolve().parents[1]
+TIMEOUT_S = 240  # for both processes of one run, compilation included
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("worlds")
+
+
+@pytest.fixture(scope="module")
+def one_process(cache_dir, tmp_path_factory):
+    """The reference: one process, its 2 CPU devices (tests/conftest.py)."""
+    workdir = tmp_path_factory.mktemp("one_process")
+    training.train_and_evaluate(tiny_config(cache_dir), workdir)
+    return workdir
+
+
+def assert_trees_close(a, b):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-6)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def train_two_processes(workdir, cache_dir, **overrides):
+    """train.py in 2 processes of 1 CPU device each, joined through the standard environment variables."""
+    flags = {**TINY, "data.cache_dir": cache_dir, **overrides}
+    command = [sys.executable, "train.py", "--config", "configs/synthetic_t3.py", "--workdir", str(workdir)]
+    command += [f"--config.{key}={value}" for key, value in flags.items()]
+    address = f"127.0.0.1:{free_port()}"
+    logs = [Path(workdir).with_name(f"{Path(workdir).name}.process{rank}.log") for rank in range(2)]
+    processes = []
+    try:
+        for rank, log in enumerate(logs):
+            env = {
+                **os.environ,
+                "JAX_PLATFORMS": "cpu",
+                "JAX_NUM_CPU_DEVICES": "1",
+                "JAX_COORDINATOR_ADDRESS": address,
+                "JAX_NUM_PROCESSES": "2",
+                "JAX_PROCESS_ID": str(rank),
+            }
+            with log.open("w") as out:  # files, not pipes: a full pipe would stall one process and so both
+                processes.append(subprocess.Popen(command, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT))
+        for process in processes:
+            process.wait(timeout=TIMEOUT_S)
+    finally:
+        for process in processes:  # on a timeout or an error, nothing is left running
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    outputs = [log.read_text() for log in logs]
+    for rank, (process, output) in enumerate(zip(processes, outputs, strict=True)):
+        assert process.returncode == 0, f"process {rank}:\n{output[-3000:]}"
+    return outputs
+
+
+@pytest.mark.parametrize(
+    "fields, env, expected",
+    [
+        ({}, {}, None),  # one process: nothing to join
+        ({}, {"SLURM_NTASKS": "1"}, None),  # a one-task job is one process too
+        ({}, {"SLURM_NTASKS": "4"}, ()),  # JAX reads the rest from SLURM
+        ({}, {"JAX_COORDINATOR_ADDRESS": "h:1", "JAX_NUM_PROCESSES": "2", "JAX_PROCESS_ID": "1"}, ("h:1", 2, 1)),
+        (
+            {"coordinator_address": "c:2", "num_processes": 3, "process_id": 0},
+            {"JAX_COORDINATOR_ADDRESS": "h:1", "JAX_NUM_PROCESSES": "2", "JAX_PROCESS_ID": "1"},
+            ("c:2", 3, 0),  # config fields win over the environment
+        ),
+    ],
+)
+def test_initialize_joins_what_the_config_or_environment_names(fields, env, expected, monkeypatch, tmp_path):
+    jax_variables = ("JAX_COORDINATOR_ADDRESS", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID")
+    for name in (*jax_variables, "SLURM_NTASKS", "OMPI_COMM_WORLD_SIZE"):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    calls = []
+    monkeypatch.setattr(jax.distributed, "initialize", lambda *args: calls.append(args))
+    distributed.initialize(tiny_config(tmp_path, **{f"distributed.{k}": v for k, v in fields.items()}))
+    assert calls == ([] if expected is None else [expected])
+
+
+def test_two_processes_train_like_one_process(one_process, cache_dir, tmp_path):
+    outputs = train_two_processes(tmp_path, cache_dir)
+    assert "greedy planning, best checkpoint" in outputs[0] and "greedy planning" not in outputs[1]  # process 0 reports
+    assert_trees_close(final_params(tmp_path), final_params(one_process))
+    lines = (tmp_path / "metrics.jsonl").read_text().splitlines()
+    assert len(lines) == len((one_process / "metrics.jsonl").read_text().splitlines())  # one writer, no duplicates
+
+
+def test_a_two_process_checkpoint_resumes_in_one_process(one_process, cache_dir, tmp_path):
+    train_two_processes(tmp_path, cache_dir, **{"train.num_epochs": 2})
+    training.train_and_evaluate(tiny_config(cache_dir), tmp_path)  # 2 more epochs, 1 process with 2 devices
+    assert_trees_close(final_params(tmp_path), final_params(one_process))
+
+
+def test_results_do_not_depend_on_the_device_count(one_process, cache_dir, tmp_path):
+    training.train_and_evaluate(tiny_config(cache_dir, **{"train.num_devices": 1}), tmp_path)
+    assert_trees_close(final_params(tmp_path), final_params(one_process))
+
+
+def test_sharded_planning_returns_the_plans_of_one_device(one_process, cache_dir):
+    config = tiny_config(cache_dir)
+    data = load_datasets(config.data).test
+    model = training.make_model(config, data.num_actions)
+    variables = {"params": final_params(one_process)}
+    options = {"batch_size": 7, "beam_size": 3}  # 7 rows: every batch is padded to split over 2 devices
+    two = planning.plan_set(model, variables, data, **options)
+    one = planning.plan_set(model, variables, data, devices=jax.local_devices()[:1], **options)
+    assert jax.local_device_count() == 2 and len(data) % 7
+    np.testing.assert_array_equal(two, one)
