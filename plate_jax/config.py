@@ -120,4 +120,5 @@ def ur5_config(horizon: int) -> ml_collections.ConfigDict:
     c.train.eval_batch_size = 256  # 256 windows of 4-5 images
     c.train.augment_shift = 6  # without augmentation the encoder memorises the 100 training appearances
     c.train.augment_colour = True
+    c.loss.state_weight = 0.1  # at 1.0 the image states collapse to one point and planning stays at the majority plan
     return c

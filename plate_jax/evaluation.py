@@ -185,7 +185,8 @@ def evaluate_reaching(config, workdir: Path, train: PlanningSet, model, params, 
 
     run_key = jax.random.fold_in(jax.random.key(config.seed), 7)  # the same images and noise for every planner
     indices = metrics.resample_indices(setup.num_test_episodes, num_resamples=e.num_resamples, seed=config.seed)
-    rows = {name: {"method": name} for name in [*planners, "Expert (true state)"]}
+    exact_random = f"Random, expected over all {len(reacher.ACTIONS)}^T plans (no execution noise)"
+    rows = {name: {"method": name} for name in [*planners, exact_random, "Expert (true state)"]}
     shown = {}
     for appearance_set in ("training", "held_out"):
         episodes, appearances = ur5.evaluation_setup(setup, env, horizon, held_out=appearance_set == "held_out")
@@ -195,6 +196,7 @@ def evaluate_reaching(config, workdir: Path, train: PlanningSet, model, params, 
             )
             for name, (planner, p, replan) in planners.items()
         }
+        outcomes[exact_random] = (None, None, closed_loop.random_success(env, episodes, horizon=horizon))
         outcomes["Expert (true state)"] = closed_loop.expert(env, episodes, run_key, horizon=horizon)
         for name, (_, _, success) in outcomes.items():
             success = np.asarray(success, np.float64)

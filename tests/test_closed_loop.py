@@ -51,6 +51,17 @@ def test_sanity_baselines_in_closed_loop():
     np.testing.assert_array_equal(positions[:, -1], episodes.start)
 
 
+def test_random_success_counts_the_plans_that_reach_the_block():
+    # block 3 moves Right of the middle of the box; with a 6 cm radius (2.4 moves) the endpoints that succeed are
+    # (3,0,0): RRR, 1 plan; (2,0,0): RR + None, 3; (2,+-1,0), (2,0,+-1): RR + a side move, 4 x 3; (1,0,0): R + 2 None,
+    # RRL, or R + two opposite side moves, 3 + 3 + 12; (1,+-1,0), (1,0,+-1): R + a side move + None, 4 x 6.
+    start = jnp.array([0.0, 0.05, 0.75])
+    episodes = reacher.Episode(start[None], (start + jnp.array([0.075, 0, 0]))[None], jnp.array([[4, 4, 4]]))
+    env = dataclasses.replace(ENV, success_radius=0.06)
+    expected = (1 + 3 + 12 + 18 + 24) / 7**3
+    np.testing.assert_allclose(closed_loop.random_success(env, episodes, horizon=3), [expected], rtol=1e-6)
+
+
 def test_the_jitted_loop_plans_what_plan_returns_and_replanning_starts_alike():
     episodes, appearances = ur5.evaluation_setup(SETUP, ENV, 3)
     model = PlanningTransformer(num_actions=7, max_len=3, encoder="conv", d_model=16, num_layers=1, num_heads=2,
@@ -80,6 +91,7 @@ def test_evaluate_writes_table_ii_for_a_tiny_trained_run(tmp_path):
     rows = {row["method"]: row for row in results["methods"]}
     assert rows["Expert (true state)"]["training"] == 1.0 and rows["All None"]["held_out"] == 0.0
     assert {"PlaTe, beam 2, replanning after each step", "DDN, beam 2", "Retrieval (RB)", "Random"} <= set(rows)
+    assert 0.04 < rows["Random, expected over all 7^T plans (no execution noise)"]["training"] < 0.35
     for row in rows.values():
         for key in ("training", "held_out"):
             low, high = row[f"{key}_interval"]

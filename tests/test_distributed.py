@@ -1,5 +1,5 @@
 """Data parallelism: 2 processes on localhost (JAX's distributed runtime, gloo CPU collectives) train like 1 process,
-their checkpoints resume on another device count, and sharded planning returns the plans of one device."""
+checkpoints move between device and process counts, and sharded planning returns the plans of one device."""
 
 import os
 import socket
@@ -110,9 +110,10 @@ def test_two_processes_train_like_one_process(one_process, cache_dir, tmp_path):
     assert len(lines) == len((one_process / "metrics.jsonl").read_text().splitlines())  # one writer, no duplicates
 
 
-def test_a_two_process_checkpoint_resumes_in_one_process(one_process, cache_dir, tmp_path):
-    train_two_processes(tmp_path, cache_dir, **{"train.num_epochs": 2})
-    training.train_and_evaluate(tiny_config(cache_dir), tmp_path)  # 2 more epochs, 1 process with 2 devices
+def test_a_one_device_checkpoint_resumes_in_two_processes(one_process, cache_dir, tmp_path):
+    training.train_and_evaluate(tiny_config(cache_dir, **{"train.num_epochs": 2, "train.num_devices": 1}), tmp_path)
+    outputs = train_two_processes(tmp_path, cache_dir)  # 2 more epochs, restored by both processes
+    assert "resumed from step" in outputs[0]
     assert_trees_close(final_params(tmp_path), final_params(one_process))
 
 

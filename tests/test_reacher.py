@@ -40,11 +40,11 @@ def test_the_expert_reaches_every_block_in_about_21_steps():
     np.testing.assert_array_equal(again.actions, demos.actions[7])  # a pure function of the key
 
 
-def test_episode_blocks_are_within_reach_of_the_horizon():
+def test_episode_blocks_need_exactly_the_horizon_in_moves():
     for horizon in (3, 4):
         episodes = jax.vmap(lambda k, h=horizon: reacher.episode(CONFIG, k, h))(jax.random.split(KEY, 500))
         distance = np.abs(np.asarray(episodes.block - episodes.start)).sum(1)
-        assert distance.max() <= horizon * 0.025 + 1e-6
+        np.testing.assert_allclose(distance, horizon * 0.025, atol=1e-6)  # no move wasted or undone
         assert np.linalg.norm(np.asarray(episodes.block - episodes.start), axis=1).min() >= 0.05  # None never succeeds
         ends = jax.vmap(lambda s, m: reacher.path(CONFIG, s, m)[-1])(episodes.start, episodes.moves)
         np.testing.assert_allclose(ends, episodes.block, atol=1e-6)  # the reference moves lead to the block

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 from collections.abc import Callable
 
 import jax
@@ -137,3 +138,16 @@ def expert(env: reacher.ReacherConfig, episodes: reacher.Episode, key, *, horizo
         return actions, jnp.concatenate([start[None], path]), reacher.success(env, final, block)
 
     return jax.vmap(one)(episodes.start, episodes.block, keys)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "horizon"))
+def random_success(env: reacher.ReacherConfig, episodes: reacher.Episode, *, horizon: int) -> jax.Array:
+    """[E]: the share of all 7^T plans that succeed on each episode without execution noise, which is what a
+    uniformly random planner's success converges to (an exact check of the Random row)."""
+    plans = jnp.array(list(itertools.product(range(len(reacher.ACTIONS)), repeat=horizon)), jnp.int32)
+
+    def one(start, block):
+        ends = jax.vmap(lambda actions: reacher.path(env, start, actions)[-1])(plans)
+        return jax.vmap(lambda end: reacher.success(env, end, block))(ends).mean()
+
+    return jax.vmap(one)(episodes.start, episodes.block)

@@ -83,12 +83,15 @@ def demonstration(config: ReacherConfig, key: jax.Array) -> Demonstration:
 
 def episode(config: ReacherConfig, key: jax.Array, horizon: int, tries: int = 64) -> Episode:
     """An evaluation episode: a random start, and the block where `horizon` random moves (noise-free) lead, drawn
-    again until the block is at least success_radius from the start (so standing still never succeeds)."""
+    again until no move undoes another or hits a wall (the block is `horizon` moves away, as the expert's T-step
+    windows are) and the block is at least success_radius from the start (so standing still never succeeds)."""
     start_key, moves_key = jax.random.split(key)
     start = sample_position(config, start_key)
     candidates = jax.random.randint(moves_key, (tries, horizon), 1, len(ACTIONS))
     blocks = jax.vmap(lambda moves: path(config, start, moves)[-1])(candidates)
-    first = jnp.argmax(jnp.linalg.norm(blocks - start, axis=1) >= config.success_radius)
+    needs_every_move = jnp.abs(blocks - start).sum(1) > horizon * config.step_size - 1e-5
+    far_enough = jnp.linalg.norm(blocks - start, axis=1) >= config.success_radius
+    first = jnp.argmax(needs_every_move & far_enough)
     return Episode(start, blocks[first], candidates[first])
 
 
