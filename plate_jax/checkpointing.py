@@ -20,13 +20,19 @@ class Checkpoints:
         self.latest = ocp.CheckpointManager(
             directory / "latest",
             item_handlers=ocp.StandardCheckpointHandler(),  # also lets a fresh process read the saved shapes
-            options=ocp.CheckpointManagerOptions(max_to_keep=keep, cleanup_tmp_directories=True),
+            options=ocp.CheckpointManagerOptions(
+                max_to_keep=keep, cleanup_tmp_directories=True, multiprocessing_options=_barriers("latest")
+            ),
         )
         self.best = ocp.CheckpointManager(
             directory / "best",
             item_handlers=ocp.StandardCheckpointHandler(),
             options=ocp.CheckpointManagerOptions(
-                max_to_keep=1, best_fn=lambda m: m["val_sr"], best_mode="max", cleanup_tmp_directories=True
+                max_to_keep=1,
+                best_fn=lambda m: m["val_sr"],
+                best_mode="max",
+                cleanup_tmp_directories=True,
+                multiprocessing_options=_barriers("best"),
             ),
         )
 
@@ -81,6 +87,11 @@ class Checkpoints:
         for manager in (self.latest, self.best):
             manager.wait_until_finished()
             manager.close()
+
+
+def _barriers(name: str) -> ocp.options.MultiprocessingOptions:
+    """Both managers save the same step; across processes their barriers need distinct names, or they collide."""
+    return ocp.options.MultiprocessingOptions(barrier_sync_key_prefix=name)
 
 
 def _shape_differences(saved: dict, expected: dict, limit: int = 5) -> list[str]:
