@@ -1,9 +1,13 @@
 """PlaTe on the simulated UR5 reaching benchmark, T = 3: 100 rendered expert demonstrations (128x128 RGB, 7 actions),
-the image encoder, and 50 evaluation episodes in closed loop.
+the image encoder with augmentation, and 50 evaluation episodes in closed loop.
 
     python train.py --config configs/ur5_t3.py --workdir workdirs/ur5_t3
+    python evaluate.py --config configs/ur5_t3.py --workdir workdirs/ur5_t3
 
-The demonstrations are rendered on every load (about 40 s on 2 CPU cores).
+The demonstrations are rendered on every load (about 40 s). Training takes about 16 minutes on 2 CPU cores; the
+evaluation trains DDN the same way, then runs every planner in closed loop. Expect about 55% success for PlaTe
+(beam 10; about 68% replanning after each step), about 52% for DDN and about 21% for a random plan, on training
+appearances (README, Table II).
 """
 
 from plate_jax.config import ur5_config
