@@ -30,7 +30,7 @@ def initialize(config: ml_collections.ConfigDict) -> None:
     d = config.distributed
     address = d.coordinator_address or os.environ.get("JAX_COORDINATOR_ADDRESS", "")
     if address:
-        num_processes = d.num_processes or int(os.environ.get("JAX_NUM_PROCESSES", 0)) or None
+        num_processes = d.num_processes or _env_int("JAX_NUM_PROCESSES")
         process_id = d.process_id if d.process_id >= 0 else _env_int("JAX_PROCESS_ID")
         jax.distributed.initialize(address, num_processes, process_id)
     elif any(int(os.environ.get(name, 1)) > 1 for name in _SCHEDULER_TASKS):
