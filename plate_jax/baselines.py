@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from plate_jax.data.pipeline import PlanningSet
-from plate_jax.model import encode_sequence, make_encoder
+from plate_jax.model import make_encoder
 
 
 def random_plans(train: PlanningSet, test: PlanningSet, *, seed: int = 0) -> np.ndarray:
@@ -69,7 +69,7 @@ class DDN(nn.Module):
     def __call__(self, obs_BxNxO: jax.Array, actions_BxT: jax.Array, *, deterministic: bool = True):
         """Teacher-forced: states s_1..s_{T+1} [B, T+1, S], T(s_t, a_t) [B, T, S], policy logits [B, T, V]."""
         del deterministic  # no dropout
-        states_BxNxS = encode_sequence(self.state_encoder, obs_BxNxO, obs_BxNxO[:, -1])
+        states_BxNxS = self.state_encoder(obs_BxNxO, obs_BxNxO[:, -1])
         current_BxTxS = states_BxNxS[:, :-1]
         goal_BxTxS = jnp.broadcast_to(states_BxNxS[:, -1:], current_BxTxS.shape)
         logits_BxTxV = self.policy(jnp.concatenate([current_BxTxS, goal_BxTxS], -1))
@@ -79,7 +79,7 @@ class DDN(nn.Module):
     def plan_start(self, obs_O, goal_O, num_beams: int, horizon: int):
         """The planning interface (planning.py): s_1 = f(o_1, o_g); the carry is the goal state s_g = f(o_g, o_g)."""
         del horizon  # any horizon
-        states_2xS = self.state_encoder(jnp.stack([obs_O, goal_O]), jnp.stack([goal_O, goal_O]))
+        states_2xS = self.state_encoder(jnp.stack([obs_O, goal_O])[None], goal_O[None])[0]
         return states_2xS[0], jnp.broadcast_to(states_2xS[1], (num_beams, self.state_dim))
 
     def plan_step(self, states_KxS, prev_actions_K, index, goal_KxS):

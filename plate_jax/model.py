@@ -14,25 +14,28 @@ import jax.numpy as jnp
 
 NEG_INF = -1e9  # a large finite number: masked logits stay NaN-free
 
-Cache = list[dict[str, jax.Array]]  # per layer: k, v [B, max_len, heads, head_dim]
+Cache = list[dict[str, jax.Array]]  # per layer: k, v [B, heads, max_len, head_dim]
 
 
 class StateEncoder(nn.Module):
-    """f(o_t, o_g): Dense(hidden), LeakyReLU, Dense(state_dim) on concat(o_t, o_g) (feature observations).
+    """f(o_t, o_g) for feature vectors: Dense(hidden) on concat(o_t, o_g), LeakyReLU, Dense(state_dim).
 
-    Each observation is layer-normalised first, so features of any scale (3200-d CrossTask vectors, generated
-    worlds) start training in the same regime; the paper does not say how it scaled its inputs.
+    Each observation is layer-normalised first (no scale or offset: the Dense after it absorbs any), so features of
+    any scale (3200-d CrossTask vectors, generated worlds) start training in the same regime; the paper does not say
+    how it scaled its inputs. The first Dense is applied as two, W_o o_t + W_g o_g, so the goal's term is computed
+    once per sequence rather than once per observation.
     """
 
     hidden: int = 64
     state_dim: int = 32
 
     @nn.compact
-    def __call__(self, obs_BxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
-        norm = nn.LayerNorm(name="input_norm")
-        x = jnp.concatenate([norm(obs_BxO.astype(jnp.float32)), norm(goal_BxO.astype(jnp.float32))], -1)
-        x = nn.leaky_relu(nn.Dense(self.hidden)(x))
-        return _unit_scale(nn.Dense(self.state_dim)(x))
+    def __call__(self, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
+        """States [B, N, S] of the N observations of each sequence, all with that sequence's goal."""
+        normalise = lambda x: nn.LayerNorm(use_scale=False, use_bias=False)(x.astype(jnp.float32))  # noqa: E731
+        h_BxNxH = nn.Dense(self.hidden, name="obs")(normalise(obs_BxNxO))
+        h_BxNxH += nn.Dense(self.hidden, use_bias=False, name="goal")(normalise(goal_BxO))[:, None]
+        return _unit_scale(nn.Dense(self.state_dim)(nn.leaky_relu(h_BxNxH)))
 
 
 class ImageStateEncoder(nn.Module):
@@ -45,29 +48,24 @@ class ImageStateEncoder(nn.Module):
     channels: tuple[int, ...] = (16, 32, 32, 32)
 
     @nn.compact
-    def __call__(self, obs_BxHxWx3: jax.Array, goal_BxHxWx3: jax.Array) -> jax.Array:
-        obs, goal = obs_BxHxWx3.astype(jnp.float32) / 255.0, goal_BxHxWx3.astype(jnp.float32) / 255.0
+    def __call__(self, obs_BxNxHxWx3: jax.Array, goal_BxHxWx3: jax.Array) -> jax.Array:
+        """States [B, N, S] of the N images of each sequence, all with that sequence's goal image."""
+        b, n = obs_BxNxHxWx3.shape[:2]
+        obs = obs_BxNxHxWx3.reshape(b * n, *obs_BxNxHxWx3.shape[2:]).astype(jnp.float32) / 255.0
+        goal = jnp.repeat(goal_BxHxWx3, n, axis=0).astype(jnp.float32) / 255.0
         x = jnp.concatenate([obs - 0.5, goal - 0.5, obs - goal], -1)
         for channels in self.channels:
             x = nn.relu(nn.Conv(channels, (3, 3), strides=(2, 2))(x))
-        x = x.reshape(x.shape[0], -1)
-        x = nn.leaky_relu(nn.Dense(self.hidden)(x))
+        x = nn.leaky_relu(nn.Dense(self.hidden)(x.reshape(b, n, -1)))
         return _unit_scale(nn.Dense(self.state_dim)(x))
 
 
 def make_encoder(name: str, hidden: int, state_dim: int) -> nn.Module:
+    """The encoder f: encoder(obs_BxNx..., goal_Bx...) -> states [B, N, S]."""
     encoders = {"mlp": StateEncoder, "conv": ImageStateEncoder}
     if name not in encoders:
         raise ValueError(f"model.encoder must be one of {sorted(encoders)}, got {name!r}")
     return encoders[name](hidden, state_dim)
-
-
-def encode_sequence(encoder: nn.Module, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
-    """encoder(o_t, o_g) for every t of every sequence, in one batch: [B, N, S]."""
-    b, n = obs_BxNxO.shape[:2]
-    goal_BxNxO = jnp.broadcast_to(goal_BxO[:, None], obs_BxNxO.shape)
-    flat = lambda x: x.reshape(b * n, *x.shape[2:])  # noqa: E731
-    return encoder(flat(obs_BxNxO), flat(goal_BxNxO)).reshape(b, n, -1)
 
 
 def _unit_scale(s_BxS: jax.Array) -> jax.Array:
@@ -77,7 +75,11 @@ def _unit_scale(s_BxS: jax.Array) -> jax.Array:
 
 
 class SelfAttention(nn.Module):
-    """Causal multi-head self-attention; with a cache, the new keys and values are written at `index` first."""
+    """Causal multi-head self-attention; with a cache, the new keys and values are written at `index` first.
+
+    Keys and values are kept heads-first, [B, H, L, Dh], the layout both attention products read, so a decoding
+    step never copies the cache into another layout.
+    """
 
     num_heads: int
     dropout: float
@@ -87,17 +89,17 @@ class SelfAttention(nn.Module):
         d_model = x_BxQxD.shape[-1]
         head_dim = d_model // self.num_heads
         qkv = nn.DenseGeneral((3, self.num_heads, head_dim), use_bias=False, name="qkv")(x_BxQxD)  # [B,Q,3,H,Dh]
-        q_BxQxHxK, k_BxQxHxK, v_BxQxHxK = qkv[:, :, 0], qkv[:, :, 1], qkv[:, :, 2]
+        q_BxHxQxK, k_BxHxQxK, v_BxHxQxK = (jnp.swapaxes(qkv[:, :, i], 1, 2) for i in range(3))
         if cache is not None:
-            k_BxQxHxK = jax.lax.dynamic_update_slice_in_dim(cache["k"], k_BxQxHxK, index, axis=1)
-            v_BxQxHxK = jax.lax.dynamic_update_slice_in_dim(cache["v"], v_BxQxHxK, index, axis=1)
-            cache = {"k": k_BxQxHxK, "v": v_BxQxHxK}
+            k_BxHxQxK = jax.lax.dynamic_update_slice_in_dim(cache["k"], k_BxHxQxK, index, axis=2)
+            v_BxHxQxK = jax.lax.dynamic_update_slice_in_dim(cache["v"], v_BxHxQxK, index, axis=2)
+            cache = {"k": k_BxHxQxK, "v": v_BxHxQxK}
         query_pos = index + jnp.arange(x_BxQxD.shape[1])
-        mask_QxL = jnp.arange(k_BxQxHxK.shape[1])[None, :] <= query_pos[:, None]
-        logits_BxHxQxL = jnp.einsum("bqhd,blhd->bhql", q_BxQxHxK, k_BxQxHxK) / jnp.sqrt(head_dim).astype(x_BxQxD.dtype)
+        mask_QxL = jnp.arange(k_BxHxQxK.shape[2])[None, :] <= query_pos[:, None]
+        logits_BxHxQxL = jnp.einsum("bhqd,bhld->bhql", q_BxHxQxK, k_BxHxQxK) / jnp.sqrt(head_dim).astype(x_BxQxD.dtype)
         weights = jax.nn.softmax(jnp.where(mask_QxL, logits_BxHxQxL, NEG_INF), axis=-1)
         weights = nn.Dropout(self.dropout)(weights, deterministic=deterministic)
-        out_BxQxHxK = jnp.einsum("bhql,blhd->bqhd", weights, v_BxQxHxK)
+        out_BxQxHxK = jnp.einsum("bhql,bhld->bqhd", weights, v_BxHxQxK)
         return nn.DenseGeneral(d_model, axis=(-2, -1), name="out")(out_BxQxHxK), cache
 
 
@@ -151,7 +153,7 @@ class PlanningTransformer(nn.Module):
 
     def encode(self, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
         """s_t = f(o_t, o_g) for every t: [B, N, S]."""
-        return encode_sequence(self.state_encoder, obs_BxNxO, goal_BxO)
+        return self.state_encoder(obs_BxNxO, goal_BxO)
 
     def step(self, states_BxQxS, prev_actions_BxQ, *, index=0, cache: Cache | None = None, deterministic=True):
         """Tokens at positions index..index+Q-1 (prev action -1 is BOS): next states, action logits, updated cache."""
@@ -183,7 +185,7 @@ class PlanningTransformer(nn.Module):
 def init_cache(model: PlanningTransformer, batch_size: int, length: int | None = None) -> Cache:
     """An empty key-value cache for `batch_size` sequences of up to `length` (default max_len) tokens (zeros, never
     jnp.empty)."""
-    shape = (batch_size, length or model.max_len, model.num_heads, model.d_model // model.num_heads)
+    shape = (batch_size, model.num_heads, length or model.max_len, model.d_model // model.num_heads)
     return [{"k": jnp.zeros(shape), "v": jnp.zeros(shape)} for _ in range(model.num_layers)]
 
 

@@ -95,7 +95,8 @@ def beam_search(
         step_log_prob_K = log_probs_KxV.reshape(-1)[flat_K]
         log_prob_K = jnp.where(jnp.isfinite(score_K), log_prob_K[parent_K] + step_log_prob_K, -jnp.inf)
         states_KxS = next_KxVxS.reshape(-1, next_KxVxS.shape[-1])[flat_K]
-        carry = jax.tree.map(lambda x: jnp.take(x, parent_K, axis=0), carry)
+        if k > 1:  # with one beam the parent is always beam 0
+            carry = jax.tree.map(lambda x: jnp.take(x, parent_K, axis=0, mode="clip"), carry)
         actions_KxT = actions_KxT[parent_K].at[:, t].set(action_K)
         history_KxT1xS = history_KxT1xS[parent_K].at[:, t + 1].set(states_KxS)
         return (states_KxS, carry, action_K, actions_KxT, history_KxT1xS, score_K, log_prob_K), None

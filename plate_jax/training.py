@@ -209,7 +209,9 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     primary = jax.process_index() == 0
+    load_start = time.perf_counter()
     data: Datasets = load_datasets(config.data)
+    load_seconds = time.perf_counter() - load_start
     if primary:
         print(data.report)
     if len(data.train) < config.train.batch_size:
@@ -285,6 +287,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -
         "test": evaluate(best, model, data.test, config.train.eval_batch_size),
         "num_train_windows": len(data.train),
         "steps_per_epoch": steps_per_epoch,
+        "load_seconds": load_seconds,
         "train_seconds": seconds,
         "train_samples_per_second": trained / seconds if trained else None,
     }

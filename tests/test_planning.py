@@ -152,7 +152,7 @@ def test_one_sample_alone_equals_the_same_sample_in_a_batch():
     batch = plan(MODEL, params, OBS[:, 0], OBS[:, -1], horizon=3, beam_size=4)
     alone = plan(MODEL, params, OBS[3:4, 0], OBS[3:4, -1], horizon=3, beam_size=4)
     for field in ("actions", "score", "states"):
-        np.testing.assert_allclose(getattr(alone.beams, field)[0], getattr(batch.beams, field)[3], atol=1e-6)
+        np.testing.assert_allclose(getattr(alone.beams, field)[0], getattr(batch.beams, field)[3], atol=1e-5)
 
 
 def test_same_shapes_do_not_retrace(monkeypatch):

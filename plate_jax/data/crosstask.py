@@ -264,15 +264,15 @@ def build_windows(release: Release, vids: Iterable[str], horizon: int, *, delta:
         if not (np.isfinite(starts_SxD).all() and np.isfinite(ends_SxD).all()):
             report.skip("video with non-finite features", vid)
             continue
-        for i in range(num_windows):
-            obs.append(np.concatenate([starts_SxD[i : i + horizon], ends_SxD[i + horizon - 1][None]]))
-            actions.append(video.actions[i : i + horizon])
+        steps_WxT = np.arange(num_windows)[:, None] + np.arange(horizon)
+        obs.append(np.concatenate([starts_SxD[steps_WxT], ends_SxD[steps_WxT[:, -1:]]], 1).astype(np.float32))
+        actions.append(np.asarray(video.actions, np.int32)[steps_WxT])
         task += [video.task] * num_windows
         video_ids += [index[vid]] * num_windows
     dim = release.feature_dim
     planning_set = PlanningSet(
-        obs=np.stack(obs).astype(np.float32) if obs else np.zeros((0, horizon + 1, dim), np.float32),
-        actions=np.stack(actions).astype(np.int32) if actions else np.zeros((0, horizon), np.int32),
+        obs=np.concatenate(obs) if obs else np.zeros((0, horizon + 1, dim), np.float32),
+        actions=np.concatenate(actions) if actions else np.zeros((0, horizon), np.int32),
         task=np.asarray(task, np.int32),
         video=np.asarray(video_ids, np.int32),
         action_names=release.action_names,

@@ -1,0 +1,54 @@
+"""The analytic FLOP counts (a hand count on a small model, XLA's own count of the paper-size model), and the size of
+the official architecture's config."""
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+from benchmarks.common import load_config
+from plate_jax.flops import plan_flops, sample_flops
+from plate_jax.model import PlanningTransformer, count_params
+from plate_jax.training import make_model
+
+SMALL = PlanningTransformer(
+    num_actions=3, max_len=2, state_dim=2, encoder_hidden=4, d_model=4, num_layers=1, num_heads=1, mlp_dim=8
+)
+
+
+def test_hand_count_of_a_small_model():
+    # O = 5 features, T = 2 actions, N = 3 observations; multiply-adds (x 2 for FLOPs):
+    # encoder input  W_o on 3 observations 3 * 5*4 + W_g once 5*4               = 80
+    # encoder rest   Dense(4 -> 2) on 3 observations 3 * 4*2                    = 24
+    # tokens         2 tokens * (2 + 3)*4                                        = 40
+    # block          2 tokens * (qkv 4*12 + out 4*4 + MLP 4*8 + 8*4) = 256; attention 2 * (2 keys * 4) * 2 = 32
+    # heads          2 tokens * 4*(2 + 3)                                        = 40
+    flops = sample_flops(SMALL, obs_dim=5, horizon=2)
+    assert (flops.encoder_input, flops.encoder_rest, flops.transformer) == (160, 48, 2 * (40 + 256 + 32 + 40))
+    assert flops.train == 3 * (160 + 48 + 736) - 160
+    # planning, K = 3 beams: the encoder once (W_o o_1 + W_g o_g: 2 * 5*4, then 4*2) and 2 steps * 3 beams of one
+    # token (20 + 48 + 16 + 64 + attention over 2 cached keys 2*4*2 + 20 = 184)
+    assert plan_flops(SMALL, obs_dim=5, horizon=2, beam_size=3) == 2 * (48 + 2 * 3 * 184)
+
+
+@pytest.mark.parametrize("horizon", [3, 4])
+def test_matches_xla_count_of_the_paper_model(horizon):
+    """XLA counts every operation of the compiled program; the products dominate, so the two agree within 5%."""
+    model = PlanningTransformer(num_actions=105, max_len=horizon, dropout=0.0)
+    obs = jnp.zeros((16, horizon + 1, 3200))
+    actions = jnp.zeros((16, horizon), jnp.int32)
+    params = model.init(jax.random.key(0), obs, actions)
+    forward = jax.jit(model.apply).lower(params, obs, actions).compile().cost_analysis()["flops"]
+    ours = sample_flops(model, obs_dim=3200, horizon=horizon)
+    assert ours.forward * 16 <= forward <= 1.05 * ours.forward * 16
+
+
+def test_reference_arch_has_the_official_models_size():
+    """configs/reference_arch.py: within 1% of the official code's 101.8 M parameters (PRIOR_ART.md)."""
+    config = load_config(Path(__file__).parent.parent / "configs" / "reference_arch.py")
+    model = make_model(config, num_actions=133)
+    obs, actions = jnp.zeros((1, 4, 3200)), jnp.zeros((1, 3), jnp.int32)
+    params = jax.eval_shape(model.init, jax.random.key(0), obs, actions)
+    assert (model.d_model, model.num_heads, model.num_layers, model.state_dim) == (1028, 1, 8, 4)
+    assert abs(count_params(params) / 101.8e6 - 1) < 0.01
