@@ -38,7 +38,8 @@ NUM_ACTIONS = {"merged": 105, "task_specific": 133}
 OFFICIAL = "The official PyTorch code trains 25.7 samples/s (T = 3) and 20.8 (T = 4) at batch 90 on our 2-core CPU."
 
 
-def measure(name: str, config, batch_size: int, repeats: int) -> dict:
+def train_setup(config, batch_size: int):
+    """The model, a fresh train state, a random batch on the device, and the jitted train step (state donated)."""
     horizon = config.data.horizon
     model = make_model(config, NUM_ACTIONS[config.data.vocabulary])
     state = create_train_state(config, model, (FEATURE_DIM,), np.float32, jax.random.key(0))
@@ -47,10 +48,14 @@ def measure(name: str, config, batch_size: int, repeats: int) -> dict:
         "obs": rng.standard_normal((batch_size, horizon + 1, FEATURE_DIM), np.float32),
         "actions": rng.integers(0, model.num_actions, (batch_size, horizon), dtype=np.int32),
     }
-    batch = jax.device_put(batch)
-    step, compile_seconds, planned_bytes = compile_timed(
-        jax.jit(lambda state, batch: train_step(state, batch, jax.random.key(1)), donate_argnums=0), state, batch
-    )
+    step = jax.jit(lambda state, batch: train_step(state, batch, jax.random.key(1)), donate_argnums=0)
+    return model, state, jax.device_put(batch), step
+
+
+def measure(name: str, config, batch_size: int, repeats: int) -> dict:
+    horizon = config.data.horizon
+    model, state, batch, step = train_setup(config, batch_size)
+    step, compile_seconds, planned_bytes = compile_timed(step, state, batch)
     box = [state]
 
     def call():
