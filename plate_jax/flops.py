@@ -9,7 +9,8 @@ A PlanningTransformer sample has N = T + 1 observations of dimension O (feature 
     per layer   2 T (3 D D + D D + 2 D M)  +  4 T L D     (qkv, out, MLP; scores and weighted values over L keys)
     heads       2 T D (S + V)                      (state head, action head)
 with L = T (the teacher-forced pass scores all T keys; the causal mask does not skip any). Training adds the backward
-pass, twice the forward (input and weight gradients), except for the encoder's first layer, whose input is data.
+pass, twice the forward (input and weight gradients), except for the encoder's first layer, whose input is data (its
+layer norm's scale and offset are folded into its kernels: model.StateEncoder).
 Planning runs, per beam and step, one token through the stack with L = T cached keys, after one encoder call.
 """
 

@@ -18,12 +18,14 @@ Cache = list[dict[str, jax.Array]]  # per layer: k, v [B, heads, max_len, head_d
 
 
 class StateEncoder(nn.Module):
-    """f(o_t, o_g) for feature vectors: Dense(hidden) on concat(o_t, o_g), LeakyReLU, Dense(state_dim).
+    """f(o_t, o_g) for feature vectors: LayerNorm each, Dense(hidden) on concat(o_t, o_g), LeakyReLU, Dense(state_dim).
 
-    Each observation is layer-normalised first (no scale or offset: the Dense after it absorbs any), so features of
-    any scale (3200-d CrossTask vectors, generated worlds) start training in the same regime; the paper does not say
-    how it scaled its inputs. The first Dense is applied as two, W_o o_t + W_g o_g, so the goal's term is computed
-    once per sequence rather than once per observation.
+    The layer norm (one learned per-feature scale and offset, shared by o_t and o_g) puts features of any scale
+    (3200-d CrossTask vectors, generated worlds) in the same regime; the paper does not say how it scaled its inputs.
+    Computed as the same function, faster: the first layer is W_o o_t + W_g o_g, so the goal's term is computed once
+    per sequence rather than once per observation, and the scale and offset are folded into W_o and W_g, so their
+    gradients need no backward pass over the [rows, O] inputs. Each half of the kernel is initialised as its half of
+    one Dense over the 2 O concatenated inputs.
     """
 
     hidden: int = 64
@@ -32,10 +34,16 @@ class StateEncoder(nn.Module):
     @nn.compact
     def __call__(self, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
         """States [B, N, S] of the N observations of each sequence, all with that sequence's goal."""
-        normalise = lambda x: nn.LayerNorm(use_scale=False, use_bias=False)(x.astype(jnp.float32))  # noqa: E731
-        h_BxNxH = nn.Dense(self.hidden, name="obs")(normalise(obs_BxNxO))
-        h_BxNxH += nn.Dense(self.hidden, use_bias=False, name="goal")(normalise(goal_BxO))[:, None]
-        return _unit_scale(nn.Dense(self.state_dim)(nn.leaky_relu(h_BxNxH)))
+        o, h = obs_BxNxO.shape[-1], self.hidden
+        half = nn.initializers.variance_scaling(0.5, "fan_in", "truncated_normal")  # lecun_normal over 2 O inputs
+        scale_O = self.param("input_scale", nn.initializers.ones, (o,))
+        offset_O = self.param("input_offset", nn.initializers.zeros, (o,))
+        obs_OxH, goal_OxH = self.param("obs_kernel", half, (o, h)), self.param("goal_kernel", half, (o, h))
+        bias_H = self.param("bias", nn.initializers.zeros, (h,)) + offset_O @ (obs_OxH + goal_OxH)
+        standardise = lambda x: nn.LayerNorm(use_scale=False, use_bias=False)(x.astype(jnp.float32))  # noqa: E731
+        h_BxNxH = standardise(obs_BxNxO) @ (scale_O[:, None] * obs_OxH)
+        goal_BxH = standardise(goal_BxO) @ (scale_O[:, None] * goal_OxH)
+        return _unit_scale(nn.Dense(self.state_dim)(nn.leaky_relu(h_BxNxH + goal_BxH[:, None] + bias_H)))
 
 
 class ImageStateEncoder(nn.Module):

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from plate_jax.model import PlanningTransformer, init_cache
+from plate_jax.model import PlanningTransformer, StateEncoder, init_cache
 
 MODEL = PlanningTransformer(num_actions=7, max_len=4, d_model=32, num_layers=2, num_heads=4, mlp_dim=64, dropout=0.0)
 
@@ -48,6 +48,31 @@ def test_cached_decoding_equals_the_full_pass(setup):
         nexts.append(next_t)
     np.testing.assert_allclose(jnp.concatenate(logits, 1), logits_full, atol=1e-5)
     np.testing.assert_allclose(jnp.concatenate(nexts, 1), next_full, atol=1e-5)
+
+
+def test_state_encoder_is_a_layer_norm_and_dense_on_the_concatenated_pair():
+    """The folded, goal-once encoder computes LayerNorm(o_t), LayerNorm(o_g) (shared scale and offset), then one
+    Dense over their concatenation, then LeakyReLU, Dense and unit scaling."""
+    encoder = StateEncoder(hidden=6, state_dim=4)
+    obs, goal = jax.random.normal(jax.random.key(0), (2, 3, 5)) * 3 + 1, jax.random.normal(jax.random.key(1), (2, 5))
+    params = encoder.init(jax.random.key(2), obs, goal)["params"]
+    keys = jax.random.split(jax.random.key(3), 2)
+    params = {
+        **params,
+        "input_scale": 1 + jax.random.normal(keys[0], (5,)),
+        "input_offset": jax.random.normal(keys[1], (5,)),
+    }
+    p = jax.tree.map(np.asarray, params)
+
+    def norm(x):
+        x = (x - x.mean(-1, keepdims=True)) / np.sqrt(x.var(-1, keepdims=True) + 1e-6)
+        return x * p["input_scale"] + p["input_offset"]
+
+    pair = np.concatenate([norm(np.asarray(obs)), np.broadcast_to(norm(np.asarray(goal))[:, None], obs.shape)], -1)
+    h = pair @ np.concatenate([p["obs_kernel"], p["goal_kernel"]]) + p["bias"]
+    s = np.where(h > 0, h, 0.01 * h) @ p["Dense_0"]["kernel"] + p["Dense_0"]["bias"]
+    expected = (s - s.mean(-1, keepdims=True)) / np.sqrt(s.var(-1, keepdims=True) + 1e-6)
+    np.testing.assert_allclose(encoder.apply({"params": params}, obs, goal), expected, atol=1e-4)
 
 
 def test_image_encoder():
