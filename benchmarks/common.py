@@ -92,12 +92,15 @@ def header(title: str, result: dict, note: str = "") -> list[str]:
 
 
 def measured_run(measure, settings: list[tuple], repeats: int) -> dict:
-    """measure(*setting, repeats) for each setting, between two roofline measurements, and every `*_gflops` figure
-    also as `*_fraction` of the better roofline (so a slow start or end never flatters a fraction)."""
-    before = matmul_roofline()
-    runs = [measure(*setting, repeats) for setting in settings]
-    after = matmul_roofline()
-    peak = max(before["gflops"], after["gflops"])
+    """measure(*setting, repeats) for each setting, with the matmul roofline timed before each setting and after the
+    last, and every `*_gflops` figure also as `*_fraction` of the best of those rooflines: this machine's speed drifts,
+    and a roofline timed in a slow minute would flatter every fraction."""
+    rooflines, runs = [], []
+    for setting in settings:
+        rooflines.append(matmul_roofline(repeats=3))
+        runs.append(measure(*setting, repeats))
+    rooflines.append(matmul_roofline(repeats=3))
+    peak = max(r["gflops"] for r in rooflines)
     for run in runs:
         for key in [k for k in run if k.endswith("_gflops")]:
             run[key.removesuffix("_gflops") + "_fraction"] = run[key] / peak
@@ -105,7 +108,7 @@ def measured_run(measure, settings: list[tuple], repeats: int) -> dict:
         "machine": machine(),
         "device": str(jax.devices()[0].device_kind),
         "repeats": repeats,
-        "rooflines": [before, after],
+        "rooflines": rooflines,
         "roofline_gflops": peak,
         "peak_rss_mib": peak_rss_mib(),
         "runs": runs,

@@ -7,7 +7,7 @@ The paper's PlaTe (8 layers, 8 heads, width 128, 105 actions, 3200-d features) o
 horizons T and batch sizes, then the official code's architecture (configs/reference_arch.py) at T = 3, batch 1 and
 64. Random parameters and observations (speed does not depend on their values). For each setting: the compile
 time, then `repeats` timed calls after one warm-up; plans/s from the median, with the spread. Model FLOPs from
-plate_jax.flops; the roofline is a 4096^2 float32 matmul measured in the same run. The scaling tables divide the time
+plate_jax.flops; the roofline is a 4096^2 float32 matmul timed before every setting. The scaling tables divide the time
 per plan at T = 32 by T = 4 (linear: 8) and at K = 10 by K = 1 (linear: 10). Writes
 benchmarks/results/plan_throughput.{json,md}.
 """
@@ -73,12 +73,12 @@ def _ratio_table(runs, title, key, low, high, other) -> list[str]:
 
 
 def to_markdown(result: dict) -> str:
-    before, after = result["rooflines"]
+    gflops = [r["gflops"] for r in result["rooflines"]]
     paper = [r for r in result["runs"] if r["model"] == "paper"]
     lines = [
         *header("Planning throughput", result, OFFICIAL),
-        f"Matmul roofline ({before['size']}^2 float32, the better of this run's start and end: "
-        f"{before['gflops']:.0f} and {after['gflops']:.0f}): {result['roofline_gflops']:.0f} GFLOP/s.",
+        f"Matmul roofline (4096^2 float32, the best of {len(gflops)} timings in this run, before each setting and "
+        f"after the last; they ranged {min(gflops):.0f}-{max(gflops):.0f}): {result['roofline_gflops']:.0f} GFLOP/s.",
         "",
         "| model | beam size K | T | batch | plans/s | s per call (median, min-max) | model GFLOP/s | of roofline | "
         "compile s |",

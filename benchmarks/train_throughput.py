@@ -8,7 +8,7 @@ Two models on 3200-d feature windows: the paper's (configs/crosstask_t3.py and _
 observations and actions (speed does not depend on their values); the step is training's own (train_step under
 jax.jit, the state donated), dropout on. For each setting: the compile time, then `repeats` timed steps after one
 warm-up; samples/s from the median, with the spread. Model FLOPs are counted by plate_jax.flops; the roofline is a
-4096^2 float32 matmul measured in the same run, and "GEMM at model shape" is the MLP's [B*T, D] x [D, M] product
+4096^2 float32 matmul timed before every setting, and "GEMM at model shape" is the MLP's [B*T, D] x [D, M] product
 timed alone, the ceiling the backend's matmul reaches at this model's sizes. Writes
 benchmarks/results/train_throughput.{json,md}.
 """
@@ -82,11 +82,11 @@ def measure(name: str, config, batch_size: int, repeats: int) -> dict:
 
 
 def to_markdown(result: dict) -> str:
-    before, after = result["rooflines"]
+    gflops = [r["gflops"] for r in result["rooflines"]]
     lines = [
         *header("Training throughput", result, OFFICIAL),
-        f"Matmul roofline ({before['size']}^2 float32, the better of this run's start and end: "
-        f"{before['gflops']:.0f} and {after['gflops']:.0f}): {result['roofline_gflops']:.0f} GFLOP/s. "
+        f"Matmul roofline (4096^2 float32, the best of {len(gflops)} timings in this run, before each setting and "
+        f"after the last; they ranged {min(gflops):.0f}-{max(gflops):.0f}): {result['roofline_gflops']:.0f} GFLOP/s. "
         f"Peak RSS of the run: {result['peak_rss_mib']:,.0f} MiB.",
         "",
         "| model | T | batch | samples/s | s per step (median, min-max) | model GFLOP/s | of roofline | "

@@ -5,8 +5,8 @@
     python evaluate.py --config configs/real_annotations_t3.py --workdir workdirs/real_annotations_t3
 
 The features (8.5 GB) are generated into data/ on first use (about a minute). Expected on a 2-core CPU: training
-about 5.5 minutes, evaluation about 4 (DDN's training included). Test SR: PlaTe greedy 15.2 %, beam 10 15.4 %,
-beam 10 + prior 16.6 %; DDN (beam 10) 11.0 %, retrieval 0.6 %, random 0.0 %.
+about 4.5 minutes, evaluation about 3 (DDN's training included). Test SR: PlaTe greedy 14.9 %, beam 10 15.2 %,
+beam 10 + prior 17.8 %; DDN (beam 10) 9.4 %, retrieval 0.6 %, random 0.0 %.
 """
 
 from plate_jax.config import real_annotations_config

@@ -5,8 +5,8 @@
     python evaluate.py --config configs/real_annotations_t4.py --workdir workdirs/real_annotations_t4
 
 The features (8.5 GB) are generated into data/ on first use (about a minute). Expected on a 2-core CPU: training
-about 8 minutes, evaluation about 4 (DDN's training included). Test SR: PlaTe greedy 5.8 %, beam 10 5.8 %,
-beam 10 + prior 6.5 %; DDN (beam 10) 3.3 %, retrieval 0.3 %, random 0.0 %.
+about 5 minutes, evaluation about 3.5 (DDN's training included). Test SR: PlaTe greedy 6.3 %, beam 10 6.4 %,
+beam 10 + prior 7.8 %; DDN (beam 10) 3.8 %, retrieval 0.3 %, random 0.0 %.
 """
 
 from plate_jax.config import real_annotations_config

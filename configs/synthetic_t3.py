@@ -3,9 +3,9 @@
     python train.py --config configs/synthetic_t3.py --workdir workdirs/synthetic_t3
     python evaluate.py --config configs/synthetic_t3.py --workdir workdirs/synthetic_t3
 
-Expected on a 2-core CPU: training about 3.5 minutes, evaluation about 2 (DDN's training included). Test SR: PlaTe
-greedy 26.0 %, beam 10 26.3 %, beam 10 + prior 26.8 %; DDN (beam 10) 10.4 %, retrieval 2.5 %, random 0.0 %.
-Greedy accuracy 54.0 %, per-sample mIoU 64.1 %.
+Expected on a 2-core CPU: training about 3 minutes, evaluation about 1.5 (DDN's training included). Test SR: PlaTe
+greedy 22.4 %, beam 10 22.7 %, beam 10 + prior 23.3 %; DDN (beam 10) 10.4 %, retrieval 2.5 %, random 0.0 %.
+Greedy accuracy 47.8 %, per-sample mIoU 58.3 %.
 """
 
 from plate_jax.config import synthetic_config
