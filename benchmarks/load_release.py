@@ -16,6 +16,7 @@ from pathlib import Path
 
 from benchmarks.common import machine, write_results
 from plate_jax.data import crosstask, generated_features, synthetic
+from plate_jax.data.windows import build_windows
 
 
 def measure(shared: Path, features: Path) -> dict:
@@ -24,12 +25,12 @@ def measure(shared: Path, features: Path) -> dict:
     load_seconds = time.perf_counter() - start
     splits = shared / "crosstask_splits"
     protocols = {
-        "random 70/30 (paper)": crosstask.make_split(release, "random", seed=0),
-        "official videos_val.csv": crosstask.make_split(release, "official"),
-        "PDPP split files": crosstask.make_split(
+        "random 70/30 (paper)": splits.make_split(release, "random", seed=0),
+        "official videos_val.csv": splits.make_split(release, "official"),
+        "PDPP split files": splits.make_split(
             release, "file", train_file=splits / "pdpp_train_list.json", test_file=splits / "pdpp_test_list.json"
         ),
-        "PlaTe split files": crosstask.make_split(
+        "PlaTe split files": splits.make_split(
             release, "file", train_file=splits / "plate_train.csv", test_file=splits / "plate_test.csv"
         ),
     }
@@ -39,7 +40,7 @@ def measure(shared: Path, features: Path) -> dict:
             row = {}
             for part in ("train", "val", "test"):
                 start = time.perf_counter()
-                windows = crosstask.build_windows(release, getattr(split, part), horizon)
+                windows = build_windows(release, getattr(split, part), horizon)
                 window_seconds += time.perf_counter() - start
                 num_windows += len(windows)
                 row[part] = {"videos": len(getattr(split, part)), "windows": len(windows)}

@@ -27,17 +27,16 @@ from benchmarks.common import (
     write_results,
 )
 from plate_jax.flops import plan_flops
+from plate_jax.models import make_model
 from plate_jax.planning import plan
-from plate_jax.training import make_model
 
 CONFIGS = Path(__file__).parent.parent / "configs"
 FEATURE_DIM = 3200
-OFFICIAL = "The official PyTorch code plans 6.0 plans/s (T = 3) and 3.9 (T = 4) on our 2-core CPU, one at a time."
 
 
 def measure(name, config, num_actions, beam_size, horizon, batch_size, repeats) -> dict:
     config = config.copy_and_resolve_references()
-    config.data.horizon, config.model.dropout = horizon, 0.0
+    config.data.horizon, config.model.plate.dropout = horizon, 0.0
     model = make_model(config, num_actions)
     obs = jax.random.normal(jax.random.key(0), (batch_size, 2, FEATURE_DIM))
     params = model.init(jax.random.key(1), jnp.zeros((1, horizon + 1, FEATURE_DIM)), jnp.zeros((1, horizon), jnp.int32))
@@ -76,7 +75,7 @@ def to_markdown(result: dict) -> str:
     gflops = [r["gflops"] for r in result["rooflines"]]
     paper = [r for r in result["runs"] if r["model"] == "paper"]
     lines = [
-        *header("Planning throughput", result, OFFICIAL),
+        *header("Planning throughput", result),
         f"Matmul roofline (4096^2 float32, the best of {len(gflops)} timings in this run, before each setting and "
         f"after the last; they ranged {min(gflops):.0f}-{max(gflops):.0f}): {result['roofline_gflops']:.0f} GFLOP/s.",
         "",

@@ -29,13 +29,13 @@ from benchmarks.common import (
     write_results,
 )
 from plate_jax.flops import sample_flops
-from plate_jax.model import count_params
-from plate_jax.training import create_train_state, make_model, train_step
+from plate_jax.models import make_model
+from plate_jax.models.plate import count_params
+from plate_jax.training import create_train_state, train_step
 
 CONFIGS = Path(__file__).parent.parent / "configs"
 FEATURE_DIM = 3200
 NUM_ACTIONS = {"merged": 105, "task_specific": 133}
-OFFICIAL = "The official PyTorch code trains 25.7 samples/s (T = 3) and 20.8 (T = 4) at batch 90 on our 2-core CPU."
 
 
 def train_setup(config, batch_size: int):
@@ -65,8 +65,7 @@ def measure(name: str, config, batch_size: int, repeats: int) -> dict:
     timing = time_calls(call, repeats, compile_seconds)
     samples_per_second = batch_size / timing["median_seconds"]
     gflops = sample_flops(model, FEATURE_DIM, horizon).train * samples_per_second / 1e9
-    m = config.model
-    gemm = gemm_gflops(batch_size * horizon, m.d_model, m.mlp_dim)
+    gemm = gemm_gflops(batch_size * horizon, model.d_model, model.mlp_dim)
     return {
         "model": name,
         "horizon": horizon,
@@ -84,7 +83,7 @@ def measure(name: str, config, batch_size: int, repeats: int) -> dict:
 def to_markdown(result: dict) -> str:
     gflops = [r["gflops"] for r in result["rooflines"]]
     lines = [
-        *header("Training throughput", result, OFFICIAL),
+        *header("Training throughput", result),
         f"Matmul roofline (4096^2 float32, the best of {len(gflops)} timings in this run, before each setting and "
         f"after the last; they ranged {min(gflops):.0f}-{max(gflops):.0f}): {result['roofline_gflops']:.0f} GFLOP/s. "
         f"Peak RSS of the run: {result['peak_rss_mib']:,.0f} MiB.",

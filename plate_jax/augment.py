@@ -2,8 +2,7 @@
 
 All frames of a window (the observations and the goal) get the same transform, so what changes between them, the
 arm's motion, is kept while the appearance the network could memorise (where the scene sits in the frame, its colours)
-varies from step to step. On the simulated UR5 world this is what stops the image encoder from memorising its 100
-training appearances (see configs/ur5_t3.py).
+varies from step to step: with 100 demonstrations there are only 100 appearances to memorise.
 """
 
 from __future__ import annotations
@@ -15,12 +14,12 @@ GAIN = (0.6, 1.4)  # per-channel gain range
 OFFSET = 40.0  # per-channel offset range, +-, in 0-255 units
 
 
-def augment_windows(obs_BxNxHxWxC: jax.Array, key: jax.Array, *, shift: int, colour: bool) -> jax.Array:
+def augment_windows(obs_BxNxYxXxC: jax.Array, key: jax.Array, *, shift: int, colour: bool) -> jax.Array:
     """float32 windows: each translated by up to `shift` pixels (edge padded) and, with `colour`, its channels
     permuted, scaled by a gain in GAIN and offset by up to OFFSET, clipped to [0, 255]."""
-    b, n, h, w, c = obs_BxNxHxWxC.shape
+    b, n, h, w, c = obs_BxNxYxXxC.shape
     shift_key, perm_key, gain_key, offset_key = jax.random.split(key, 4)
-    x = obs_BxNxHxWxC.astype(jnp.float32)
+    x = obs_BxNxYxXxC.astype(jnp.float32)
     if shift:
         padded = jnp.pad(x, ((0, 0), (0, 0), (shift, shift), (shift, shift), (0, 0)), mode="edge")
         corner_Bx2 = jax.random.randint(shift_key, (b, 2), 0, 2 * shift + 1)

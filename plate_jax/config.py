@@ -33,16 +33,19 @@ def base_config() -> ml_collections.ConfigDict:
     c.data.test_file = ""  # file split: as train_file
 
     c.model = ml_collections.ConfigDict()
-    c.model.kind = "plate"  # plate: the Planning Transformer; ddn: the DDN-style MLP baseline (baselines.DDN)
-    c.model.state_dim = 32  # L_s, the latent state size
-    c.model.encoder_hidden = 64  # the encoder's hidden Dense layer
-    c.model.encoder = "mlp"  # mlp for feature vectors, conv for images
-    c.model.d_model = 128  # transformer width (the paper's 137 = 32 + 105 is not divisible by 8 heads)
-    c.model.num_layers = 8  # transformer blocks
-    c.model.num_heads = 8  # attention heads
-    c.model.mlp_dim = 512  # hidden width of each block's MLP
-    c.model.dropout = 0.1  # attention and residual dropout
-    c.model.ddn_hidden = 256  # ddn: hidden width of the policy and dynamics MLPs (two hidden layers each)
+    c.model.kind = "plate"  # plate: the Planning Transformer; ddn: the DDN-style MLP baseline (models.ddn)
+    c.model.encoder = ml_collections.ConfigDict()  # f(o_t, o_g), shared by every kind (models.encoders)
+    c.model.encoder.kind = "mlp"  # mlp for feature vectors, conv for images
+    c.model.encoder.hidden = 64  # the encoder's hidden Dense layer
+    c.model.encoder.state_dim = 32  # L_s, the latent state size
+    c.model.plate = ml_collections.ConfigDict()  # PlanningTransformer's fields (models.plate)
+    c.model.plate.d_model = 128  # transformer width (the paper's 137 = 32 + 105 is not divisible by 8 heads)
+    c.model.plate.num_layers = 8  # transformer blocks
+    c.model.plate.num_heads = 8  # attention heads
+    c.model.plate.mlp_dim = 512  # hidden width of each block's MLP
+    c.model.plate.dropout = 0.1  # attention and residual dropout
+    c.model.ddn = ml_collections.ConfigDict()  # DDN's fields (models.ddn)
+    c.model.ddn.hidden = 256  # hidden width of the policy and dynamics MLPs (two hidden layers each)
 
     c.loss = ml_collections.ConfigDict()
     c.loss.state_weight = 1.0  # weight of sum_t ||s_hat_{t+1} - s_{t+1}||_2
@@ -113,7 +116,7 @@ def ur5_config(horizon: int) -> ml_collections.ConfigDict:
     c = base_config()
     c.data.source = "ur5"
     c.data.horizon = horizon
-    c.model.encoder = "conv"  # 128x128 RGB start / current and goal images
+    c.model.encoder.kind = "conv"  # 128x128 RGB start / current and goal images
     c.train.num_epochs = 40  # about 1,160 steps at batch 64 on 1,861 windows (T = 3)
     c.train.learning_rate = 1e-3
     c.train.eval_every = 5

@@ -78,3 +78,26 @@ def global_batch(mesh: Mesh, local_batch: Batch) -> Batch:
 def to_host(tree):
     """Host (numpy) copies of replicated global arrays: what every process can read, evaluate and log."""
     return jax.tree.map(lambda x: np.asarray(x.addressable_data(0)) if isinstance(x, jax.Array) else x, tree)
+
+
+def sharded_map(fn, replicated, batched, *, batch_size: int, devices=None):
+    """fn(replicated, batch) over the rows of `batched` (a tree of arrays with leading axis N), in batches of one
+    compiled shape: min(batch_size, N) rounded up to a multiple of the device count, the last batch padded by
+    repeating its last row. Batches are sharded over `devices` (default: this process's), `replicated` is on every
+    one of them. Returns fn's outputs (a tree of arrays with leading axis the batch) as numpy, padding dropped."""
+    mesh = Mesh(np.array(jax.local_devices() if devices is None else devices), ("data",))
+    replicated = jax.device_put(replicated, NamedSharding(mesh, PartitionSpec()))
+    rows = NamedSharding(mesh, PartitionSpec("data"))
+    n = len(jax.tree.leaves(batched)[0])
+    size = -(-min(batch_size, n) // mesh.size) * mesh.size
+    outputs = []
+    for start in range(0, n, size):
+        count = min(size, n - start)
+
+        def pad(x, start=start, count=count):
+            part = x[start : start + count]
+            return np.concatenate([part, np.repeat(part[-1:], size - count, 0)])
+
+        out = fn(replicated, jax.device_put(jax.tree.map(pad, batched), rows))
+        outputs.append(jax.tree.map(lambda y, count=count: np.asarray(y)[:count], out))
+    return jax.tree.map(lambda *parts: np.concatenate(parts), *outputs)

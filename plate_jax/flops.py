@@ -3,10 +3,11 @@
 Elementwise work (LayerNorm, softmax, GELU, Adam) is left out, as in the usual model-FLOPs utilisation; the
 benchmarks divide these counts by measured time and by a measured matmul roofline.
 
-A PlanningTransformer sample has N = T + 1 observations of dimension O (feature vectors) and T tokens:
-    encoder     2 O H (N + 1)  +  2 H S N         (W_o o_t for each observation, W_g o_g once; Dense(H -> S))
+A PlanningTransformer sample has N = T + 1 observations of dimension O (feature vectors) and T tokens; F is the
+encoder's hidden width, D the model width, Fm a block's MLP width (the package's shape legend):
+    encoder     2 O F (N + 1)  +  2 F S N         (W_o o_t for each observation, W_g o_g once; Dense(F -> S))
     tokens      2 T (S + V) D                      (token projection of concat(state, one-hot action))
-    per layer   2 T (3 D D + D D + 2 D M)  +  4 T L D     (qkv, out, MLP; scores and weighted values over L keys)
+    per layer   2 T (3 D D + D D + 2 D Fm)  +  4 T L D    (qkv, out, MLP; scores and weighted values over L keys)
     heads       2 T D (S + V)                      (state head, action head)
 with L = T (the teacher-forced pass scores all T keys; the causal mask does not skip any). Training adds the backward
 pass, twice the forward (input and weight gradients), except for the encoder's first layer, whose input is data (its
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from plate_jax.model import PlanningTransformer
+from plate_jax.models import PlanningTransformer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,8 +41,8 @@ class Flops:
 
 
 def _check(model: PlanningTransformer) -> None:
-    if model.encoder != "mlp":
-        raise ValueError(f"FLOPs are counted for the feature encoder (model.encoder='mlp'), not {model.encoder!r}")
+    if model.encoder.kind != "mlp":
+        raise ValueError(f"FLOPs are counted for the feature encoder (kind 'mlp'), not {model.encoder.kind!r}")
 
 
 def _token_flops(model: PlanningTransformer, num_keys: int) -> int:
@@ -54,10 +55,10 @@ def _token_flops(model: PlanningTransformer, num_keys: int) -> int:
 def sample_flops(model: PlanningTransformer, obs_dim: int, horizon: int) -> Flops:
     """FLOPs of one training sample (T = horizon actions, T + 1 observations of `obs_dim` features)."""
     _check(model)
-    h, s, n = model.encoder_hidden, model.state_dim, horizon + 1
+    f, s, n = model.encoder.hidden, model.state_dim, horizon + 1
     return Flops(
-        encoder_input=2 * obs_dim * h * (n + 1),
-        encoder_rest=2 * h * s * n,
+        encoder_input=2 * obs_dim * f * (n + 1),
+        encoder_rest=2 * f * s * n,
         transformer=horizon * _token_flops(model, num_keys=horizon),
     )
 
@@ -65,6 +66,6 @@ def sample_flops(model: PlanningTransformer, obs_dim: int, horizon: int) -> Flop
 def plan_flops(model: PlanningTransformer, obs_dim: int, horizon: int, beam_size: int) -> int:
     """FLOPs of planning one trajectory: s_1 = f(o_1, o_g), then `horizon` steps of one token per beam."""
     _check(model)
-    h, s = model.encoder_hidden, model.state_dim
-    encoder = 2 * obs_dim * h * 2 + 2 * h * s
+    f, s = model.encoder.hidden, model.state_dim
+    encoder = 2 * obs_dim * f * 2 + 2 * f * s
     return encoder + horizon * beam_size * _token_flops(model, num_keys=horizon)

@@ -1,10 +1,10 @@
 """PlaTe's loss: sum_t ||s_hat_{t+1} - s_{t+1}||_2 + CE(logits_t, a_t), per sample, weighted by config fields.
 
 The state target s_{t+1} = f(o_{t+1}, o_g) comes from the same encoder, and by default the gradient flows into it, as
-the paper's loss is written. The encoder's states have unit scale (model._unit_scale), so the state loss cannot be
-lowered by shrinking them; collapse to one point would still lower it, which is why every logged step reports the
-state error beside a constant predictor's (the batch mean). With stop_gradient on the target instead
-(`state_target_gradient=False`) the action loss learned several times slower on the synthetic world (README).
+the paper's loss is written; `state_target_gradient=False` puts stop_gradient on it instead. The encoder's states have
+unit scale (models.encoders.unit_scale), so the state loss cannot be lowered by shrinking them; collapse to one point
+would still lower it, which is why every logged step reports the state error beside a constant predictor's (the batch
+mean).
 """
 
 import jax

@@ -1,4 +1,4 @@
-"""Planning metrics on predicted and true plans [N, T] (protocols: ../shared/PRIOR_ART.md), with bootstrap intervals.
+"""Planning metrics on predicted and true plans [N, T], with bootstrap intervals, and the table of several planners.
 
 SR: a plan counts only if every step is right. Accuracy: micro, over all N*T steps. mIoU per sample: the set IoU of
 each plan's predicted and true actions, averaged (the headline; PDPP's "MIoU2"). mIoU per batch: one set IoU of all
@@ -56,7 +56,7 @@ def miou_per_batch(pred_NxT, gt_NxT, batch_size: int) -> float:
     return float(np.average(ious, weights=sizes))
 
 
-def plan_metrics(pred_NxT, gt_NxT, *, batch_size: int | None = None) -> dict[str, float]:
+def compute(pred_NxT, gt_NxT, *, batch_size: int | None = None) -> dict[str, float]:
     """SR, accuracy, per-sample mIoU and, given a batch size, per-batch mIoU."""
     result = {key: float(values.mean()) for key, values in per_sample(pred_NxT, gt_NxT).items()}
     if batch_size is not None:
@@ -82,7 +82,7 @@ def resample_indices(n: int, *, groups=None, num_resamples: int = 1000, seed: in
 def bootstrap(
     pred_NxT, gt_NxT, indices: list[np.ndarray], *, batch_size: int | None = None, seed: int = 0
 ) -> dict[str, np.ndarray]:
-    """Every metric of plan_metrics on each resample: [R] per metric; pass the same `indices` and seed to every
+    """Every metric of `compute` on each resample: [R] per metric; pass the same `indices` and seed to every
     planner for paired differences. Per-batch mIoU is a mean over batches whose value depends on which samples share
     one, so its unit of resampling is the batch: R draws of whole batches (seeded), not of samples."""
     pred_NxT, gt_NxT = _check(pred_NxT, gt_NxT)
@@ -99,3 +99,39 @@ def interval(values_R: np.ndarray, level: float = 0.95) -> tuple[float, float]:
     """The percentile bootstrap interval."""
     low, high = np.quantile(values_R, [(1 - level) / 2, (1 + level) / 2])
     return float(low), float(high)
+
+
+def planner_table(
+    plans: dict[str, np.ndarray],
+    gt_NxT,
+    comparisons: list[tuple[str, str]],
+    *,
+    groups=None,
+    batch_size: int | None = None,
+    num_resamples: int = 1000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> tuple[list[dict], list[dict]]:
+    """Every metric of each planner's plans [N, T] with its bootstrap interval (one row per planner, in order), and
+    for each (a, b) of `comparisons` the paired difference a - b: the same resamples (of `groups`, e.g. videos) for
+    every planner, so the interval of a difference is that of its resampled differences."""
+    indices = resample_indices(len(np.asarray(gt_NxT)), groups=groups, num_resamples=num_resamples, seed=seed)
+    points = {name: compute(pred, gt_NxT, batch_size=batch_size) for name, pred in plans.items()}
+    samples = {name: bootstrap(pred, gt_NxT, indices, batch_size=batch_size, seed=seed) for name, pred in plans.items()}
+    keys = list(next(iter(points.values())))
+
+    def row(head: dict, point: dict, resampled: dict) -> dict:
+        for key in keys:
+            head[key], head[f"{key}_interval"] = point[key], interval(resampled[key], level)
+        return head
+
+    rows = [row({"method": name}, points[name], samples[name]) for name in plans]
+    differences = [
+        row(
+            {"method": a, "baseline": b},
+            {key: points[a][key] - points[b][key] for key in keys},
+            {key: samples[a][key] - samples[b][key] for key in keys},
+        )
+        for a, b in comparisons
+    ]
+    return rows, differences

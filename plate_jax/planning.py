@@ -20,8 +20,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from plate_jax import distributed
 from plate_jax.data.pipeline import PlanningSet
 
 
@@ -42,6 +42,18 @@ class Plan(NamedTuple):
     log_prob: jax.Array  # [B]
     states: jax.Array  # [B, T+1, S]
     beams: Beams  # [B, K, ...]
+
+
+class BeamState(NamedTuple):
+    """The loop state of beam_search for one trajectory, K beams (the best first once a step has run)."""
+
+    states: jax.Array  # [K, S] the state each beam feeds to its next step
+    carry: object  # the model's carry (a pytree, leading axis K), e.g. the key-value cache
+    prev_actions: jax.Array  # [K] int32, -1 (BOS) before the first step
+    actions: jax.Array  # [K, T] the action histories
+    history: jax.Array  # [K, N, S] s_1, then the predicted states
+    score: jax.Array  # [K] -inf for a beam that is not alive
+    log_prob: jax.Array  # [K]
 
 
 StepFn = Callable[[jax.Array, jax.Array, jax.Array, object], tuple[jax.Array, jax.Array, object]]
@@ -68,42 +80,48 @@ def beam_search(
     """
     k = beam_size
     states_KxS = jnp.broadcast_to(state_S, (k, *state_S.shape))
-    history_KxT1xS = jnp.zeros((k, horizon + 1, *state_S.shape), state_S.dtype).at[:, 0].set(states_KxS)
-    init = (
-        states_KxS,
-        carry,
-        jnp.full((k,), -1, jnp.int32),  # previous actions
-        jnp.zeros((k, horizon), jnp.int32),  # action histories
-        history_KxT1xS,
-        jnp.zeros(k).at[1:].set(-jnp.inf),  # scores: one live beam at the start
-        jnp.zeros(k).at[1:].set(-jnp.inf),  # model log-probabilities
+    alive_K = jnp.zeros(k).at[1:].set(-jnp.inf)  # one live beam at the start
+    init = BeamState(
+        states=states_KxS,
+        carry=carry,
+        prev_actions=jnp.full((k,), -1, jnp.int32),
+        actions=jnp.zeros((k, horizon), jnp.int32),
+        history=jnp.zeros((k, horizon + 1, *state_S.shape), state_S.dtype).at[:, 0].set(states_KxS),
+        score=alive_K,
+        log_prob=alive_K,
     )
 
-    def step(loop, t):
-        states_KxS, carry, prev_K, actions_KxT, history_KxT1xS, score_K, log_prob_K = loop
-        logits_KxV, next_KxVxS, carry = step_fn(states_KxS, prev_K, t, carry)
+    def step(beams: BeamState, t):
+        logits_KxV, next_KxVxS, carry = step_fn(beams.states, beams.prev_actions, t, beams.carry)
         log_probs_KxV = jax.nn.log_softmax(logits_KxV.astype(jnp.float32))
         num_actions = log_probs_KxV.shape[-1]
-        candidates_KxV = score_K[:, None] + log_probs_KxV
+        candidates_KxV = beams.score[:, None] + log_probs_KxV
         if log_prior is not None:
-            candidates_KxV += prior_weight * log_prior[jnp.where(prev_K < 0, num_actions, prev_K)]
+            candidates_KxV += (
+                prior_weight * log_prior[jnp.where(beams.prev_actions < 0, num_actions, beams.prev_actions)]
+            )
         if max_discrepancy is not None:
             gap_KxV = log_probs_KxV.max(-1, keepdims=True) - log_probs_KxV
             candidates_KxV = jnp.where(gap_KxV > max_discrepancy, -jnp.inf, candidates_KxV)
         score_K, flat_K = jax.lax.top_k(candidates_KxV.reshape(-1), k)
         parent_K, action_K = flat_K // num_actions, (flat_K % num_actions).astype(jnp.int32)
         step_log_prob_K = log_probs_KxV.reshape(-1)[flat_K]
-        log_prob_K = jnp.where(jnp.isfinite(score_K), log_prob_K[parent_K] + step_log_prob_K, -jnp.inf)
         states_KxS = next_KxVxS.reshape(-1, next_KxVxS.shape[-1])[flat_K]
         if k > 1:  # with one beam the parent is always beam 0
             carry = jax.tree.map(lambda x: jnp.take(x, parent_K, axis=0, mode="clip"), carry)
-        actions_KxT = actions_KxT[parent_K].at[:, t].set(action_K)
-        history_KxT1xS = history_KxT1xS[parent_K].at[:, t + 1].set(states_KxS)
-        return (states_KxS, carry, action_K, actions_KxT, history_KxT1xS, score_K, log_prob_K), None
+        beams = beams._replace(
+            states=states_KxS,
+            carry=carry,
+            prev_actions=action_K,
+            actions=beams.actions[parent_K].at[:, t].set(action_K),
+            history=beams.history[parent_K].at[:, t + 1].set(states_KxS),
+            score=score_K,
+            log_prob=jnp.where(jnp.isfinite(score_K), beams.log_prob[parent_K] + step_log_prob_K, -jnp.inf),
+        )
+        return beams, None
 
-    loop, _ = jax.lax.scan(step, init, jnp.arange(horizon))
-    _, _, _, actions_KxT, history_KxT1xS, score_K, log_prob_K = loop
-    return Beams(actions_KxT, score_K, log_prob_K, history_KxT1xS)
+    beams, _ = jax.lax.scan(step, init, jnp.arange(horizon))
+    return Beams(beams.actions, beams.score, beams.log_prob, beams.history)
 
 
 @functools.partial(jax.jit, static_argnames=("model", "horizon", "beam_size", "max_discrepancy"))
@@ -148,20 +166,14 @@ def plan(
     return Plan(beams.actions[:, 0], beams.score[:, 0], beams.log_prob[:, 0], beams.states[:, 0], beams)
 
 
-def plan_set(model, params, data: PlanningSet, *, batch_size: int, devices=None, **options) -> np.ndarray:
-    """The best plan [N, T] for every window of a planning set: batches padded to one compiled shape (a multiple of
-    the device count) and sharded over `devices` (default: this process's), parameters replicated."""
-    mesh = Mesh(np.array(jax.local_devices() if devices is None else devices), ("data",))
-    params = jax.device_put(params, NamedSharding(mesh, PartitionSpec()))
-    rows = NamedSharding(mesh, PartitionSpec("data"))
-    size = -(-min(batch_size, len(data)) // mesh.size) * mesh.size
-    plans = []
-    for start in range(0, len(data), size):
-        obs = data.obs[start : start + size]
-        padded = jax.device_put(np.concatenate([obs, np.repeat(obs[-1:], size - len(obs), 0)]), rows)
-        result = plan(model, params, padded[:, 0], padded[:, -1], horizon=data.horizon, **options)
-        plans.append(np.asarray(result.actions)[: len(obs)])
-    return np.concatenate(plans)
+def plan_set(model, params, windows: PlanningSet, *, batch_size: int, devices=None, **options) -> np.ndarray:
+    """The best plan [N, T] for every window of a planning set, in batches of `batch_size` sharded over `devices`
+    (default: this process's; distributed.sharded_map). `options` are plan's."""
+
+    def best(params, obs_BxNx):
+        return plan(model, params, obs_BxNx[:, 0], obs_BxNx[:, -1], horizon=windows.horizon, **options).actions
+
+    return distributed.sharded_map(best, params, windows.obs, batch_size=batch_size, devices=devices)
 
 
 def transition_log_prior(actions_NxT: np.ndarray, num_actions: int, smoothing: float = 1.0) -> np.ndarray:

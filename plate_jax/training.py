@@ -21,15 +21,15 @@ from flax.training import train_state
 from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
-from plate_jax import distributed, planning
-from plate_jax import metrics as plan_metrics
+from plate_jax import distributed, metrics, planning
 from plate_jax.augment import augment_windows
-from plate_jax.baselines import DDN
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
 from plate_jax.data.pipeline import Batch, PlanningSet, batches
 from plate_jax.losses import plate_loss
-from plate_jax.model import PlanningTransformer
+from plate_jax.models import make_model
+from plate_jax.reports.tables import training_table
+from plate_jax.workdir import record_config
 
 Metrics = dict[str, jax.Array]
 
@@ -58,23 +58,14 @@ class TrainState(train_state.TrainState):
     augmentation: Augmentation = struct.field(pytree_node=False, default=Augmentation())
 
 
-def make_model(config: ml_collections.ConfigDict, num_actions: int) -> PlanningTransformer | DDN:
-    """The planner config.model.kind names; both train with the same loss and plan with the same search."""
-    m = config.model
-    if m.kind == "ddn":
-        return DDN(num_actions, m.state_dim, m.encoder_hidden, m.encoder, m.ddn_hidden)
-    if m.kind != "plate":
-        raise ValueError(f"config.model.kind must be 'plate' or 'ddn', got {m.kind!r}")
-    fields = ("state_dim", "encoder_hidden", "encoder", "d_model", "num_layers", "num_heads", "mlp_dim", "dropout")
-    return PlanningTransformer(num_actions, config.data.horizon, **{name: m[name] for name in fields})
-
-
-def create_train_state(config, model: PlanningTransformer, obs_shape, obs_dtype, rng: jax.Array) -> TrainState:
+def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array) -> TrainState:
+    """A fresh train state of `model` (a planner of plate_jax.models) for observations of this shape and dtype."""
     horizon = config.data.horizon
     augmentation = Augmentation(config.train.augment_shift, config.train.augment_colour)
     if augmentation != Augmentation() and len(obs_shape) != 3:
         raise ValueError(
-            f"train.augment_shift / train.augment_colour apply to image observations [H, W, C]; these are {obs_shape}"
+            "train.augment_shift / train.augment_colour apply to image observations [height, width, channels]; "
+            f"these are {obs_shape}"
         )
     obs = jnp.zeros((1, horizon + 1, *obs_shape), obs_dtype)
     params = model.init(rng, obs, jnp.zeros((1, horizon), jnp.int32))["params"]
@@ -140,14 +131,14 @@ def _add(total: dict | None, sums: dict) -> dict:
     return sums if total is None else jax.tree.map(jnp.add, total, sums)
 
 
-def evaluate(state: TrainState, model: PlanningTransformer, data: PlanningSet, batch_size: int) -> dict[str, float]:
+def validate(state: TrainState, model, windows: PlanningSet, batch_size: int) -> dict[str, float]:
     """Teacher-forced loss terms and greedy-planning SR / accuracy / per-sample mIoU on a planning set."""
     total = None
-    for batch in batches(data, batch_size, seed=0, epoch=0, shuffle=False, drop_remainder=False):
+    for batch in batches(windows, batch_size, seed=0, epoch=0, shuffle=False, drop_remainder=False):
         total = _add(total, eval_step(state, batch))
-    result = normalise(total, data.horizon)
-    greedy = planning.plan_set(model, {"params": state.params}, data, batch_size=batch_size)
-    result.update(plan_metrics.plan_metrics(greedy, data.actions))
+    result = normalise(total, windows.horizon)
+    greedy = planning.plan_set(model, {"params": state.params}, windows, batch_size=batch_size)
+    result.update(metrics.compute(greedy, windows.actions))
     return result
 
 
@@ -178,45 +169,24 @@ class _Log:
             self.writer.close()
 
 
-# Fields that may change between a run and its resume: the length, and how it is spread over devices and processes.
-_RESUMABLE = {
-    "train": ("num_epochs", "num_devices"),
-    "distributed": ("coordinator_address", "num_processes", "process_id"),
-}
-
-
-def _check_config(config: ml_collections.ConfigDict, workdir: Path) -> None:
-    """Write config.json (process 0); a workdir trained with another config (_RESUMABLE aside) is refused."""
-    path = workdir / "config.json"
-    current = json.loads(config.to_json())
-    if path.exists():
-        saved = json.loads(path.read_text())
-        for c in (saved, current):
-            for section, fields in _RESUMABLE.items():
-                for field in fields:
-                    c.get(section, {}).pop(field, None)
-        if saved != current:
-            raise ValueError(f"{workdir} holds a run with a different config ({path}); use a new --workdir")
-    if jax.process_index() == 0:
-        path.write_text(config.to_json(indent=2) + "\n")
-
-
-def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -> dict:
+def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, data: Datasets | None = None) -> dict:
     """Train, validate every eval_every epochs, keep checkpoints, write train_results.json for the best checkpoint.
 
+    `data`: the datasets config.data describes, when the caller has loaded them already (else loaded here).
     Data-parallel over all devices of all processes (plate_jax.distributed); process 0 writes logs and results.
     """
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     primary = jax.process_index() == 0
     load_start = time.perf_counter()
-    data: Datasets = load_datasets(config.data)
+    if data is None:
+        data = load_datasets(config.data)
+        if primary:
+            print(data.report)
     load_seconds = time.perf_counter() - load_start
-    if primary:
-        print(data.report)
     if len(data.train) < config.train.batch_size:
         raise ValueError(f"train.batch_size={config.train.batch_size} exceeds the {len(data.train)} training windows")
-    _check_config(config, workdir)
+    record_config(config, workdir)
     mesh = distributed.data_mesh(config.train.num_devices)
     if config.train.batch_size % mesh.size:
         raise ValueError(f"train.batch_size={config.train.batch_size} does not split over {mesh.size} devices")
@@ -270,7 +240,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -
                 )
             val = None
             if (epoch + 1) % config.train.eval_every == 0 or epoch + 1 == config.train.num_epochs:
-                val = evaluate(distributed.to_host(state), model, data.val, config.train.eval_batch_size)
+                val = validate(distributed.to_host(state), model, data.val, config.train.eval_batch_size)
                 log.write(step, "val", val)
             checkpoints.save(step, state, val)
     finally:
@@ -283,8 +253,8 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -
     best = distributed.to_host(checkpoints.restore("best", state))
     results = {
         "best_step": checkpoints.best_step(),
-        "val": evaluate(best, model, data.val, config.train.eval_batch_size),
-        "test": evaluate(best, model, data.test, config.train.eval_batch_size),
+        "val": validate(best, model, data.val, config.train.eval_batch_size),
+        "test": validate(best, model, data.test, config.train.eval_batch_size),
         "num_train_windows": len(data.train),
         "steps_per_epoch": steps_per_epoch,
         "load_seconds": load_seconds,
@@ -294,17 +264,5 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path) -
     checkpoints.close()
     if primary:
         (workdir / "train_results.json").write_text(json.dumps(results, indent=2) + "\n")
-        print(results_table(results, horizon))
+        print(training_table(results, horizon))
     return results
-
-
-def results_table(results: dict, horizon: int) -> str:
-    lines = [
-        f"greedy planning, best checkpoint (step {results['best_step']}, selected on validation SR):",
-        "| split | T | SR % | accuracy % | mIoU % (per sample) |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for split in ("val", "test"):
-        sr, acc, miou = (100 * results[split][key] for key in ("sr", "accuracy", "miou"))
-        lines.append(f"| {split} | {horizon} | {sr:.2f} | {acc:.2f} | {miou:.2f} |")
-    return "\n".join(lines)

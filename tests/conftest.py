@@ -1,9 +1,12 @@
-"""Every test session sees 2 CPU devices, so multi-device code paths run on any machine."""
+"""Every test session sees 2 CPU devices, so multi-device code paths run on any machine; shared fixtures."""
 
 from pathlib import Path
 
 import jax
 import pytest
+from tiny import tiny_config
+
+from plate_jax import training
 
 jax.config.update("jax_platforms", "cpu")
 jax.config.update("jax_num_cpu_devices", 2)
@@ -17,3 +20,17 @@ def shared() -> Path:
     if not (SHARED / "crosstask_release" / "tasks_primary.txt").is_file():
         pytest.skip(f"needs the real CrossTask annotations at {SHARED / 'crosstask_release'}, which are absent")
     return SHARED
+
+
+@pytest.fixture(scope="session")
+def cache_dir(tmp_path_factory) -> Path:
+    """Where the tiny worlds are generated, once per session."""
+    return tmp_path_factory.mktemp("worlds")
+
+
+@pytest.fixture(scope="session")
+def tiny_run(cache_dir, tmp_path_factory) -> tuple[Path, dict]:
+    """The reference run of the tiny config (one process, its 2 CPU devices): its workdir and train results.
+    Tests read it and never write into it."""
+    workdir = tmp_path_factory.mktemp("tiny_run")
+    return workdir, training.train_and_evaluate(tiny_config(cache_dir), workdir)

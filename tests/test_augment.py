@@ -7,6 +7,7 @@ from tiny import tiny_config
 
 from plate_jax import training
 from plate_jax.augment import GAIN, OFFSET, augment_windows
+from plate_jax.models import make_model
 
 
 def dots(batch=16, frames=3, size=24):
@@ -68,6 +69,6 @@ def test_same_key_same_windows(shift, colour):
 
 def test_augmenting_feature_vectors_is_refused(tmp_path):
     config = tiny_config(tmp_path, **{"train.augment_shift": 2})
-    model = training.make_model(config, num_actions=10)
-    with pytest.raises(ValueError, match=r"apply to image observations \[H, W, C\]; these are \(16,\)"):
+    model = make_model(config, num_actions=10)
+    with pytest.raises(ValueError, match=r"apply to image observations \[height, width, channels\]; these are \(16,\)"):
         training.create_train_state(config, model, (16,), np.float32, jax.random.key(0))

@@ -6,13 +6,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from tiny import tiny_config
+from tiny import assert_matches_golden, tiny_config
 
 from plate_jax import evaluation, training
 from plate_jax.config import base_config
 from plate_jax.data import load_datasets, ur5
 from plate_jax.envs import closed_loop, reacher
-from plate_jax.model import PlanningTransformer
+from plate_jax.models import EncoderConfig, PlanningTransformer
 from plate_jax.planning import plan
 
 SETUP = ur5.UR5Config(num_demos=3, num_val_demos=1, num_test_episodes=6, image_size=32, num_distractors=1)
@@ -64,8 +64,8 @@ def test_random_success_counts_the_plans_that_reach_the_block():
 
 def test_the_jitted_loop_plans_what_plan_returns_and_replanning_starts_alike():
     episodes, appearances = ur5.evaluation_setup(SETUP, ENV, 3)
-    model = PlanningTransformer(num_actions=7, max_len=3, encoder="conv", d_model=16, num_layers=1, num_heads=2,
-                                mlp_dim=16)  # fmt: skip
+    model = PlanningTransformer(num_actions=7, max_len=3, encoder=EncoderConfig("conv"), d_model=16, num_layers=1,
+                                num_heads=2, mlp_dim=16)  # fmt: skip
     params = model.init(KEY, jnp.zeros((1, 4, 32, 32, 3), jnp.uint8), jnp.zeros((1, 3), jnp.int32))
     planner = closed_loop.BeamPlanner(model, 2)
     actions, positions, _ = closed_loop.run(ENV, planner, params, episodes, appearances, KEY, horizon=3, size=32)
@@ -82,8 +82,9 @@ def test_the_jitted_loop_plans_what_plan_returns_and_replanning_starts_alike():
 
 def test_evaluate_writes_table_ii_for_a_tiny_trained_run(tmp_path):
     overrides = {
-        "data.source": "ur5", "data.ur5": dataclasses.asdict(SETUP), "model.encoder": "conv", "train.num_epochs": 2,
-        "train.eval_every": 1, "eval.beam_sizes": (1, 2), "eval.num_resamples": 100, "eval.num_examples": 2,
+        "data.source": "ur5", "data.ur5": dataclasses.asdict(SETUP), "model.encoder.kind": "conv",
+        "train.num_epochs": 2, "train.eval_every": 1, "eval.beam_sizes": (1, 2), "eval.num_resamples": 100,
+        "eval.num_examples": 2,
     }  # fmt: skip
     config = tiny_config(tmp_path / "cache", **overrides)
     training.train_and_evaluate(config, tmp_path / "run")
@@ -98,3 +99,4 @@ def test_evaluate_writes_table_ii_for_a_tiny_trained_run(tmp_path):
             assert low <= row[key] <= high
     assert "| Expert (true state) | 3 | 100.00 [100.00, 100.00] |" in (tmp_path / "run" / "results.md").read_text()
     assert (tmp_path / "run" / "figures" / "episodes.png").exists()
+    assert_matches_golden(results, "tiny_table_ii")  # every row and interval, as recorded (tests/golden)

@@ -5,8 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from plate_jax.data import crosstask
+from plate_jax.data import crosstask, splits
 from plate_jax.data.crosstask import ReleaseFormatError
+from plate_jax.data.windows import build_windows, window_rows
 
 TASKS = """111
 Make tea
@@ -109,15 +110,15 @@ def test_load_report_counts_and_names_each_skip(release):
 
 
 def test_window_rows_by_hand():
-    assert crosstask.window_rows(2.5, 2.0, 15) == (1, 3)  # midpoints 1.5, 2.5 lie in [1.5, 3.5)
-    assert crosstask.window_rows(0.5, 2.0, 15) == (0, 1)  # clamped at the start
-    assert crosstask.window_rows(10.0, 2.0, 10) == (9, 10)  # clamped at the end, still one row
-    assert crosstask.window_rows(14.0, 2.0, 10) == (9, 10)
-    assert crosstask.window_rows(3.0, 4.0, 15) == (1, 5)
+    assert window_rows(2.5, 2.0, 15) == (1, 3)  # midpoints 1.5, 2.5 lie in [1.5, 3.5)
+    assert window_rows(0.5, 2.0, 15) == (0, 1)  # clamped at the start
+    assert window_rows(10.0, 2.0, 10) == (9, 10)  # clamped at the end, still one row
+    assert window_rows(14.0, 2.0, 10) == (9, 10)
+    assert window_rows(3.0, 4.0, 15) == (1, 5)
 
 
 def test_windows_by_hand(release):
-    windows = crosstask.build_windows(release, ["vidA", "vidB", "vidC", "vidG", "vidH"], horizon=2)
+    windows = build_windows(release, ["vidA", "vidB", "vidC", "vidG", "vidH"], horizon=2)
     mean = lambda vid, rows: features(vid, NUM_SECONDS[vid])[rows].mean(0)  # noqa: E731
     # vidA: starts 0.5, 2.5, 10 -> rows {0}, {1,2}, {9,10}; ends 3, 6, 12 -> rows {2,3}, {5,6}, {11,12}
     expected_a = [
@@ -141,7 +142,7 @@ def test_windows_by_hand(release):
 
 
 def test_windows_at_longer_horizon_skip_short_videos(release):
-    windows = crosstask.build_windows(release, ["vidA", "vidB", "vidC"], horizon=4)
+    windows = build_windows(release, ["vidA", "vidB", "vidC"], horizon=4)
     assert len(windows) == 2  # vidB and vidC have 4 steps; vidA has 3
     assert windows.report.count("video with fewer than T=4 steps") == 1
 
@@ -197,22 +198,22 @@ def test_release_dir_itself_is_accepted_as_root(tmp_path):
 
 
 def test_splits_are_disjoint_and_deterministic(release):
-    official = crosstask.make_split(release, "official", val_fraction=0.0)
+    official = splits.make_split(release, "official", val_fraction=0.0)
     assert official.test == ("vidC",) and set(official.train) == {"vidA", "vidB", "vidG", "vidH"}
-    one = crosstask.make_split(release, "random", seed=3, test_fraction=0.5, val_fraction=0.4)
-    assert one == crosstask.make_split(release, "random", seed=3, test_fraction=0.5, val_fraction=0.4)
+    one = splits.make_split(release, "random", seed=3, test_fraction=0.5, val_fraction=0.4)
+    assert one == splits.make_split(release, "random", seed=3, test_fraction=0.5, val_fraction=0.4)
     assert set(one.train) | set(one.val) | set(one.test) == {v.vid for v in release.videos}
     # per task: Make tea has vidA, vidB, vidG -> round(1.5) = 2 test; Make coffee has vidC, vidH -> 1 test
     tasks = {v.vid: v.task for v in release.videos}
     assert sorted(tasks[v] for v in one.test) == [0, 0, 1]
     with pytest.raises(AssertionError, match="videos in both train and test"):
-        crosstask.Split(("vidA", "vidB"), (), ("vidB",))
+        splits.Split(("vidA", "vidB"), (), ("vidB",))
 
 
 def test_split_files_in_both_published_formats(release, tmp_path):
     (tmp_path / "test.json").write_text(json.dumps([{"vid": "vidC", "task": "222"}, {"vid": "vidZ", "task": "1"}]))
     (tmp_path / "train.csv").write_text("111,vidA\n111,vidB\n")
-    split = crosstask.make_split(
+    split = splits.make_split(
         release, "file", test_file=tmp_path / "test.json", train_file=tmp_path / "train.csv", val_fraction=0.0
     )
     assert split.test == ("vidC",) and split.train == ("vidA", "vidB")
@@ -220,4 +221,4 @@ def test_split_files_in_both_published_formats(release, tmp_path):
     assert split.report.skipped["video in neither split file"] == ["vidG", "vidH"]
     (tmp_path / "bad.csv").write_text("111,vidA\n111\n")
     with pytest.raises(ReleaseFormatError, match=r"bad.csv:2: expected task,vid"):
-        crosstask.make_split(release, "file", test_file=tmp_path / "bad.csv")
+        splits.make_split(release, "file", test_file=tmp_path / "bad.csv")

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import chex
 import jax
 import numpy as np
 import pytest
@@ -14,27 +15,20 @@ from tiny import TINY, final_params, tiny_config
 
 from plate_jax import distributed, planning, training
 from plate_jax.data import load_datasets
+from plate_jax.models import make_model
 
 ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT_S = 240  # for both processes of one run, compilation included
 
 
 @pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("worlds")
-
-
-@pytest.fixture(scope="module")
-def one_process(cache_dir, tmp_path_factory):
+def one_process(tiny_run):
     """The reference: one process, its 2 CPU devices (tests/conftest.py)."""
-    workdir = tmp_path_factory.mktemp("one_process")
-    training.train_and_evaluate(tiny_config(cache_dir), workdir)
-    return workdir
+    return tiny_run[0]
 
 
 def assert_trees_close(a, b):
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-6)
+    chex.assert_trees_all_close(a, b, rtol=1e-4, atol=1e-6)
 
 
 def free_port() -> int:
@@ -124,11 +118,25 @@ def test_results_do_not_depend_on_the_device_count(one_process, cache_dir, tmp_p
 
 def test_sharded_planning_returns_the_plans_of_one_device(one_process, cache_dir):
     config = tiny_config(cache_dir)
-    data = load_datasets(config.data).test
-    model = training.make_model(config, data.num_actions)
+    test = load_datasets(config.data).test
+    model = make_model(config, test.num_actions)
     variables = {"params": final_params(one_process)}
     options = {"batch_size": 7, "beam_size": 3}  # 7 rows: every batch is padded to split over 2 devices
-    two = planning.plan_set(model, variables, data, **options)
-    one = planning.plan_set(model, variables, data, devices=jax.local_devices()[:1], **options)
-    assert jax.local_device_count() == 2 and len(data) % 7
+    two = planning.plan_set(model, variables, test, **options)
+    one = planning.plan_set(model, variables, test, devices=jax.local_devices()[:1], **options)
+    assert jax.local_device_count() == 2 and len(test) % 7
     np.testing.assert_array_equal(two, one)
+
+
+def test_sharded_map_pads_each_batch_to_one_shape_and_drops_the_padding():
+    seen = []
+
+    def double(scale, batch):
+        seen.append((batch["x"].shape, len(batch["x"].sharding.device_set)))
+        return {"y": batch["x"] * scale, "first": batch["x"][:, 0]}
+
+    x = np.arange(14.0).reshape(7, 2)
+    out = distributed.sharded_map(double, 2.0, {"x": x}, batch_size=3)
+    np.testing.assert_array_equal(out["y"], 2 * x)
+    np.testing.assert_array_equal(out["first"], x[:, 0])
+    assert seen == [((4, 2), 2)] * 2  # 3 rows rounded up to split over 2 devices; 7 rows in two batches

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from tiny import tiny_config
+from tiny import assert_matches_golden, tiny_config
 
 from plate_jax import evaluation, training
 
@@ -22,8 +22,8 @@ EVAL = {
 
 
 @pytest.fixture(scope="module")
-def evaluated(tmp_path_factory):
-    cache_dir, workdir = tmp_path_factory.mktemp("worlds"), tmp_path_factory.mktemp("run")
+def evaluated(cache_dir, tmp_path_factory):
+    workdir = tmp_path_factory.mktemp("run")
     config = tiny_config(cache_dir, **EVAL)
     trained = training.train_and_evaluate(config, workdir)
     return config, workdir, trained, evaluation.evaluate(config, workdir)
@@ -42,6 +42,12 @@ def test_rows_agree_with_the_training_runs_own_test_metrics(evaluated):
         for key in ("sr", "accuracy", "miou", "miou_batch"):
             low, high = row[f"{key}_interval"]
             assert low <= row[key] + 1e-9 and row[key] <= high + 1e-9, (row["method"], key)
+
+
+def test_table_i_is_the_recorded_one(evaluated):
+    """The whole of results.json, every planner, interval and paired difference, as recorded (tests/golden): a
+    refactoring that changes a number fails here."""
+    assert_matches_golden(evaluated[3], "tiny_table_i")
 
 
 def test_comparisons_are_differences_of_the_rows(evaluated):
@@ -68,8 +74,8 @@ def test_settings_are_chosen_on_validation_and_the_outputs_are_written(evaluated
 
 def test_a_config_that_does_not_match_the_checkpoint_is_refused(evaluated):
     config, workdir, _, _ = evaluated
-    with pytest.raises(ValueError, match=r"config.model.num_layers=3 but .*config.json has 2"):
-        evaluation.evaluate(tiny_config(config.data.cache_dir, **EVAL, **{"model.num_layers": 3}), workdir)
+    with pytest.raises(ValueError, match=r"config.model.plate.num_layers=3 but .*config.json has 2"):
+        evaluation.evaluate(tiny_config(config.data.cache_dir, **EVAL, **{"model.plate.num_layers": 3}), workdir)
     # a different world has another vocabulary: the action head's shape differs
     other = tiny_config(config.data.cache_dir, **EVAL, **{"data.world.num_actions": 12})
     with pytest.raises(

@@ -9,11 +9,17 @@ import pytest
 
 from benchmarks.common import load_config
 from plate_jax.flops import plan_flops, sample_flops
-from plate_jax.model import PlanningTransformer, count_params
-from plate_jax.training import make_model
+from plate_jax.models import EncoderConfig, PlanningTransformer, make_model
+from plate_jax.models.plate import count_params
 
 SMALL = PlanningTransformer(
-    num_actions=3, max_len=2, state_dim=2, encoder_hidden=4, d_model=4, num_layers=1, num_heads=1, mlp_dim=8
+    num_actions=3,
+    max_len=2,
+    encoder=EncoderConfig(hidden=4, state_dim=2),
+    d_model=4,
+    num_layers=1,
+    num_heads=1,
+    mlp_dim=8,
 )
 
 

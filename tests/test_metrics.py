@@ -9,7 +9,7 @@ from plate_jax import metrics
 def test_hand_computed_example_where_per_batch_and_per_sample_miou_differ():
     pred, gt = [[1, 2, 3], [1, 1, 2]], [[1, 2, 3], [2, 1, 3]]
     # sample 1: right at one step of three; its action sets {1, 2} and {1, 2, 3} overlap in 2 of 3.
-    result = metrics.plan_metrics(pred, gt, batch_size=2)
+    result = metrics.compute(pred, gt, batch_size=2)
     assert result["sr"] == 0.5
     assert result["accuracy"] == pytest.approx(4 / 6)
     assert result["miou"] == pytest.approx((1 + 2 / 3) / 2)
@@ -20,20 +20,20 @@ def test_hand_computed_example_where_per_batch_and_per_sample_miou_differ():
 def test_per_batch_miou_weights_a_short_last_batch_by_its_size():
     pred, gt = [[0, 0], [1, 1], [2, 2]], [[0, 1], [1, 0], [3, 3]]
     assert metrics.miou_per_batch(pred, gt, 2) == pytest.approx(2 / 3)  # batch {0,1} vs {0,1}: 1; {2} vs {3}: 0
-    assert metrics.plan_metrics(pred, gt)["miou"] == pytest.approx((1 / 2 + 1 / 2 + 0) / 3)
-    assert "miou_batch" not in metrics.plan_metrics(pred, gt)
+    assert metrics.compute(pred, gt)["miou"] == pytest.approx((1 / 2 + 1 / 2 + 0) / 3)
+    assert "miou_batch" not in metrics.compute(pred, gt)
 
 
 def test_shape_mismatch_is_a_clear_error():
     with pytest.raises(ValueError, match=r"must both be \[N, T\]"):
-        metrics.plan_metrics([[1, 2]], [[1, 2, 3]])
+        metrics.compute([[1, 2]], [[1, 2, 3]])
 
 
 def test_bootstrap_interval_matches_the_binomial_standard_error():
     rng = np.random.default_rng(0)
     gt = rng.integers(0, 5, (400, 3))
     pred = np.where(rng.random(400)[:, None] < 0.5, gt, (gt + 1) % 5)  # about half the plans exactly right
-    sr = metrics.plan_metrics(pred, gt)["sr"]
+    sr = metrics.compute(pred, gt)["sr"]
     values = metrics.bootstrap(pred, gt, metrics.resample_indices(400, num_resamples=2000), batch_size=32)
     low, high = metrics.interval(values["sr"])
     assert low < sr < high
@@ -57,3 +57,28 @@ def test_paired_resamples_give_a_zero_difference_for_equal_planners():
     indices = metrics.resample_indices(10, num_resamples=100, seed=3)
     a, b = (metrics.bootstrap(p, gt, indices)["accuracy"] for p in (pred, pred.copy()))
     assert metrics.interval(a - b) == (0.0, 0.0)
+
+
+def test_planner_table_rows_and_paired_differences():
+    gt = np.array([[0, 1], [1, 2], [2, 0], [0, 0], [1, 1], [2, 2]])
+    plans = {"right": gt.copy(), "half": np.where(np.arange(6)[:, None] % 2, gt, (gt + 1) % 3), "again": gt.copy()}
+    groups = np.array([5, 5, 6, 6, 7, 7])  # three videos of two windows
+    rows, differences = metrics.planner_table(
+        plans, gt, [("right", "half"), ("right", "again")], groups=groups, batch_size=2, num_resamples=300, seed=1
+    )
+    assert [row["method"] for row in rows] == list(plans)
+    for row in rows:
+        point = metrics.compute(plans[row["method"]], gt, batch_size=2)
+        assert {key: row[key] for key in metrics.METRICS} == point
+        for key in metrics.METRICS:
+            low, high = row[f"{key}_interval"]
+            assert low <= row[key] <= high
+    right_minus_half, right_minus_again = differences
+    assert (right_minus_half["method"], right_minus_half["baseline"]) == ("right", "half")
+    assert right_minus_half["sr"] == pytest.approx(0.5)
+    # every video holds one right and one wrong plan of "half": every resample gives the same difference
+    assert right_minus_half["sr_interval"] == pytest.approx((0.5, 0.5))
+    assert right_minus_again["accuracy_interval"] == (0.0, 0.0)  # paired: the same resamples for both
+    indices = metrics.resample_indices(6, groups=groups, num_resamples=300, seed=1)
+    samples = metrics.bootstrap(plans["half"], gt, indices, batch_size=2, seed=1)
+    assert rows[1]["miou_interval"] == metrics.interval(samples["miou"])

@@ -5,7 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from plate_jax.model import PlanningTransformer, StateEncoder, init_cache
+from plate_jax.models import EncoderConfig, PlanningTransformer
+from plate_jax.models.encoders import StateEncoder
+from plate_jax.models.plate import init_cache
 
 MODEL = PlanningTransformer(num_actions=7, max_len=4, d_model=32, num_layers=2, num_heads=4, mlp_dim=64, dropout=0.0)
 
@@ -76,7 +78,9 @@ def test_state_encoder_is_a_layer_norm_and_dense_on_the_concatenated_pair():
 
 
 def test_image_encoder():
-    model = PlanningTransformer(num_actions=7, max_len=3, encoder="conv", d_model=16, num_layers=1, num_heads=2)
+    model = PlanningTransformer(
+        num_actions=7, max_len=3, encoder=EncoderConfig("conv"), d_model=16, num_layers=1, num_heads=2
+    )
     images = jax.random.randint(jax.random.key(0), (2, 4, 32, 32, 3), 0, 256).astype(jnp.uint8)
     actions = jnp.zeros((2, 3), jnp.int32)
     params = model.init(jax.random.key(1), images, actions)
@@ -87,5 +91,5 @@ def test_image_encoder():
 
 def test_bad_model_config_is_a_clear_error():
     model = PlanningTransformer(num_actions=3, max_len=2, d_model=30, num_heads=8)
-    with pytest.raises(ValueError, match=r"model.d_model=30 must be divisible by model.num_heads=8"):
+    with pytest.raises(ValueError, match=r"config.model.plate.d_model=30 must be divisible by num_heads=8"):
         model.init(jax.random.key(0), jnp.zeros((1, 3, 4)), jnp.zeros((1, 2), jnp.int32))

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from plate_jax import planning
-from plate_jax.baselines import DDN
-from plate_jax.model import PlanningTransformer
+from plate_jax.models import DDN, PlanningTransformer
 from plate_jax.planning import beam_search, plan, transition_log_prior
 
 MODEL = PlanningTransformer(num_actions=3, max_len=4, d_model=16, num_layers=2, num_heads=2, mlp_dim=32, dropout=0.0)

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from plate_jax.data import crosstask, synthetic
+from plate_jax.data import crosstask, splits, synthetic
+from plate_jax.data.windows import build_windows
 
 
 @pytest.fixture(scope="module")
@@ -33,20 +34,20 @@ def test_real_quirks_are_present_and_kept(annotations):
 
 
 def test_published_splits(annotations, shared):
-    splits = shared / "crosstask_splits"
-    pdpp = crosstask.make_split(
-        annotations, "file", train_file=splits / "pdpp_train_list.json", test_file=splits / "pdpp_test_list.json"
+    folder = shared / "crosstask_splits"
+    pdpp = splits.make_split(
+        annotations, "file", train_file=folder / "pdpp_train_list.json", test_file=folder / "pdpp_test_list.json"
     )
     assert len(pdpp.train) + len(pdpp.val) == 1943 and len(pdpp.test) == 805
     assert pdpp.report.count("video in neither split file") == 2750 - 1943 - 805
-    plate = crosstask.make_split(
-        annotations, "file", train_file=splits / "plate_train.csv", test_file=splits / "plate_test.csv"
+    plate = splits.make_split(
+        annotations, "file", train_file=folder / "plate_train.csv", test_file=folder / "plate_test.csv"
     )
     assert len(plate.train) + len(plate.val) == 2200 and len(plate.test) == 340
     assert set(plate.test) <= annotations.official_test
-    official = crosstask.make_split(annotations, "official")
+    official = splits.make_split(annotations, "official")
     assert len(official.test) == 360 and len(official.train) + len(official.val) == 2390
-    paper = crosstask.make_split(annotations, "random", seed=0)
+    paper = splits.make_split(annotations, "random", seed=0)
     assert len(paper.test) == sum(round(0.3 * sum(v.task == t for v in annotations.videos)) for t in range(18))
 
 
@@ -58,7 +59,7 @@ def test_generated_features_for_real_annotations(shared, tmp_path):
     assert release.report.count("segment past the end of the video") == 0  # features cover every annotation
     annotations = {v.vid: v for v in crosstask.read_annotations(shared).videos}
     vids = [v.vid for v in release.videos]
-    windows = crosstask.build_windows(release, vids, horizon=3)
+    windows = build_windows(release, vids, horizon=3)
     assert len(windows) == sum(max(len(annotations[v].actions) - 2, 0) for v in vids)
     assert windows.report.count("video with fewer than T=3 steps") == 58 + 126
     first = release.videos[windows.video[0]]

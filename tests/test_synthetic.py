@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from plate_jax import baselines
-from plate_jax.data import crosstask, synthetic
+from plate_jax.data import crosstask, splits, synthetic
+from plate_jax.data.windows import build_windows
 
 SMALL = synthetic.WorldConfig(num_tasks=4, num_actions=16, videos_per_task=12, seed=5)
 SMALL_FEATURES = synthetic.FeatureConfig(feature_dim=32)
@@ -21,8 +22,8 @@ def small_world(tmp_path_factory):
 def default_world(tmp_path_factory):
     root = synthetic.generate_world(tmp_path_factory.mktemp("w") / "default")
     release = crosstask.load_release(root)
-    split = crosstask.make_split(release, "random", seed=0)
-    return release, crosstask.build_windows(release, split.train, 3), crosstask.build_windows(release, split.test, 3)
+    split = splits.make_split(release, "random", seed=0)
+    return release, build_windows(release, split.train, 3), build_windows(release, split.test, 3)
 
 
 def test_world_round_trips_through_the_loader(small_world):
@@ -54,7 +55,7 @@ def test_lookalike_steps_look_alike_and_others_do_not(small_world):
     assert len(pairs) == SMALL_FEATURES.lookalike_pairs
     assert all(any(a in t.actions and b in t.actions for t in release.tasks) for a, b in pairs)
     (a, b), (c, _) = pairs[:2]
-    for table in (basis.action_VxD, basis.state_VxD):
+    for table in (basis.action_VxO, basis.state_VxO):
         assert np.linalg.norm(table[a] - table[b]) < 0.2 * np.linalg.norm(table[a] - table[c])
 
 
@@ -115,3 +116,13 @@ def test_default_world_difficulty(default_world):
     assert random_sr < 0.005
     assert 0.005 < retrieval_sr < 0.15
     assert probe_sr > 3 * retrieval_sr
+
+
+def test_staged_folder_is_published_whole_or_not_at_all(tmp_path):
+    with synthetic.staged(tmp_path / "done") as staging:
+        (staging / "file").write_text("x")
+    assert (tmp_path / "done" / "file").read_text() == "x"
+    with pytest.raises(RuntimeError), synthetic.staged(tmp_path / "failed") as staging:
+        (staging / "file").write_text("x")
+        raise RuntimeError("interrupted")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["done"]  # no partial folder, no staging left behind

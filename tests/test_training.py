@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import chex
 import jax
 import numpy as np
 import pytest
@@ -16,31 +17,15 @@ from tiny import TINY, final_params, tiny_config
 from plate_jax import training
 from plate_jax.data import load_datasets
 from plate_jax.data.pipeline import batches, device_split
+from plate_jax.models import make_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("worlds")
-
-
-def assert_trees_equal(a, b):
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-
-
-@pytest.fixture(scope="module")
-def straight_run(cache_dir, tmp_path_factory):
-    workdir = tmp_path_factory.mktemp("straight")
-    results = training.train_and_evaluate(tiny_config(cache_dir), workdir)
-    return workdir, results
-
-
 def test_two_devices_match_one_device(cache_dir):
-    config = tiny_config(cache_dir, **{"model.dropout": 0.0})
+    config = tiny_config(cache_dir, **{"model.plate.dropout": 0.0})
     data = load_datasets(config.data)
-    model = training.make_model(config, data.train.num_actions)
+    model = make_model(config, data.train.num_actions)
     state = training.create_train_state(config, model, data.train.obs_shape, np.float32, jax.random.key(0))
     rng = jax.random.key(1)
     single = jax.jit(training.train_step)
@@ -52,12 +37,11 @@ def test_two_devices_match_one_device(cache_dir):
         one, sums_one = single(one, batch, rng)
         two, sums_two = multi(two, device_split(batch, 2), rng)
         np.testing.assert_allclose(sums_two["loss"][0], sums_one["loss"], rtol=1e-5)
-    for x, y in zip(jax.tree.leaves(one.params), jax.tree.leaves(two.params), strict=True):
-        np.testing.assert_allclose(np.asarray(y[0]), np.asarray(x), rtol=1e-4, atol=1e-6)
+    chex.assert_trees_all_close(jax.tree.map(lambda x: x[0], two.params), one.params, rtol=1e-4, atol=1e-6)
 
 
-def test_train_and_evaluate_writes_its_workdir(straight_run):
-    workdir, results = straight_run
+def test_train_and_evaluate_writes_its_workdir(tiny_run):
+    workdir, results = tiny_run
     assert (workdir / "config.json").exists() and list((workdir / "tensorboard").iterdir())
     on_disk = json.loads((workdir / "train_results.json").read_text())
     assert on_disk["best_step"] == results["best_step"] and set(on_disk["test"]) >= {"sr", "accuracy", "miou"}
@@ -66,25 +50,26 @@ def test_train_and_evaluate_writes_its_workdir(straight_run):
     assert [line["step"] for line in val] == [2 * results["steps_per_epoch"], 4 * results["steps_per_epoch"]]
     best_sr = {line["step"]: line["sr"] for line in val}[results["best_step"]]
     assert best_sr == max(line["sr"] for line in val)  # chosen on validation
-    assert lines[-1]["loss"] < lines[0]["loss"]
+    train = [line for line in lines if line["split"] == "train"]
+    assert train[-1]["loss"] < train[0]["loss"]
 
 
-def test_same_config_and_seed_give_identical_metrics(straight_run, cache_dir, tmp_path):
-    workdir, _ = straight_run
+def test_same_config_and_seed_give_identical_metrics(tiny_run, cache_dir, tmp_path):
+    workdir, _ = tiny_run
     training.train_and_evaluate(tiny_config(cache_dir), tmp_path)
     assert (tmp_path / "metrics.jsonl").read_text() == (workdir / "metrics.jsonl").read_text()
 
 
-def test_stop_and_resume_equals_a_straight_run(straight_run, cache_dir, tmp_path):
+def test_stop_and_resume_equals_a_tiny_run(tiny_run, cache_dir, tmp_path):
     training.train_and_evaluate(tiny_config(cache_dir, **{"train.num_epochs": 2}), tmp_path)
     training.train_and_evaluate(tiny_config(cache_dir), tmp_path)
-    assert_trees_equal(final_params(tmp_path), final_params(straight_run[0]))
-    assert (tmp_path / "metrics.jsonl").read_text() == (straight_run[0] / "metrics.jsonl").read_text()
+    chex.assert_trees_all_equal(final_params(tmp_path), final_params(tiny_run[0]))
+    assert (tmp_path / "metrics.jsonl").read_text() == (tiny_run[0] / "metrics.jsonl").read_text()
 
 
-def test_a_different_config_is_refused_on_an_existing_workdir(straight_run, cache_dir):
-    with pytest.raises(ValueError, match="holds a run with a different config"):
-        training.train_and_evaluate(tiny_config(cache_dir, **{"model.num_layers": 3}), straight_run[0])
+def test_a_different_config_is_refused_on_an_existing_workdir(tiny_run, cache_dir):
+    with pytest.raises(ValueError, match=r"holds a run with a different config: config.model.plate.num_layers=3 but"):
+        training.train_and_evaluate(tiny_config(cache_dir, **{"model.plate.num_layers": 3}), tiny_run[0])
 
 
 def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(cache_dir, tmp_path, monkeypatch):
@@ -99,10 +84,10 @@ def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(cache_dir, tmp
     monkeypatch.setattr(training, "train_step", poisoned)
     with pytest.raises(training.TrainingDiverged, match=r"non-finite in epoch 3 .* last good checkpoint is step"):
         training.train_and_evaluate(tiny_config(cache_dir), tmp_path)
-    assert_trees_equal(final_params(tmp_path), good)
+    chex.assert_trees_all_equal(final_params(tmp_path), good)
 
 
-def test_sigkill_during_a_save_resumes_from_the_last_complete_checkpoint(straight_run, cache_dir, tmp_path):
+def test_sigkill_during_a_save_resumes_from_the_last_complete_checkpoint(tiny_run, cache_dir, tmp_path):
     overrides = [f"--config.{k}={v}" for k, v in {**TINY, "data.cache_dir": cache_dir}.items()]
     command = [
         sys.executable,
@@ -134,4 +119,4 @@ def test_sigkill_during_a_save_resumes_from_the_last_complete_checkpoint(straigh
     resumed = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"resumed from step {complete}" in resumed.stdout
-    assert_trees_equal(final_params(tmp_path), final_params(straight_run[0]))
+    chex.assert_trees_all_equal(final_params(tmp_path), final_params(tiny_run[0]))

@@ -1,5 +1,9 @@
-"""A tiny synthetic-world config that trains in seconds, for the training and evaluation tests."""
+"""A tiny synthetic-world config that trains in seconds, for the training and evaluation tests, and the results its
+runs recorded (tests/golden)."""
 
+import json
+import math
+import os
 from pathlib import Path
 
 from plate_jax.checkpointing import Checkpoints
@@ -11,10 +15,10 @@ TINY = {
     "data.world.num_actions": 10,
     "data.world.videos_per_task": 12,
     "data.features.feature_dim": 16,
-    "model.d_model": 16,
-    "model.num_layers": 2,
-    "model.num_heads": 2,
-    "model.mlp_dim": 32,
+    "model.plate.d_model": 16,
+    "model.plate.num_layers": 2,
+    "model.plate.num_heads": 2,
+    "model.plate.mlp_dim": 32,
     "train.batch_size": 8,
     "train.num_epochs": 4,
     "train.eval_every": 2,
@@ -24,13 +28,9 @@ TINY = {
 
 
 def tiny_config(cache_dir, **overrides):
+    """The base config with TINY and `overrides` (flattened "section.field" names) applied, locked."""
     config = base_config()
-    for key, value in {**TINY, "data.cache_dir": str(cache_dir), **overrides}.items():
-        *path, leaf = key.split(".")
-        node = config
-        for name in path:
-            node = node[name]
-        node[leaf] = value
+    config.update_from_flattened_dict({**TINY, "data.cache_dir": str(cache_dir), **overrides})
     config.lock()
     return config
 
@@ -40,3 +40,33 @@ def final_params(workdir):
     params = checkpoints.read("latest")["params"]
     checkpoints.close()
     return params
+
+
+GOLDEN = Path(__file__).parent / "golden"
+
+
+def assert_matches_golden(results: dict, name: str) -> None:
+    """results equal tests/golden/NAME.json: the results file of a tiny run as recorded when the behaviour was last
+    changed on purpose (floats to 1e-6 relative). To record new behaviour, run the test once with
+    PLATE_JAX_RECORD_GOLDEN=1 and say why in the commit."""
+    path = GOLDEN / f"{name}.json"
+    if os.environ.get("PLATE_JAX_RECORD_GOLDEN"):
+        path.write_text(json.dumps(results, indent=2) + "\n")
+    expected = json.loads(path.read_text())
+    actual = json.loads(json.dumps(results))  # tuples as lists, as in the file
+    differences = list(_differences(actual, expected, name))
+    assert not differences, f"{len(differences)} values differ from {path}: " + "; ".join(differences[:5])
+
+
+def _differences(actual, expected, where: str):
+    if isinstance(expected, dict) and isinstance(actual, dict):
+        for key in expected.keys() | actual.keys():
+            yield from _differences(actual.get(key), expected.get(key), f"{where}.{key}")
+    elif isinstance(expected, list) and isinstance(actual, list) and len(expected) == len(actual):
+        for i, (a, e) in enumerate(zip(actual, expected, strict=True)):
+            yield from _differences(a, e, f"{where}[{i}]")
+    elif isinstance(expected, float) and isinstance(actual, int | float):
+        if not math.isclose(actual, expected, rel_tol=1e-6, abs_tol=1e-12):
+            yield f"{where}: {actual!r}, recorded {expected!r}"
+    elif actual != expected:
+        yield f"{where}: {actual!r}, recorded {expected!r}"

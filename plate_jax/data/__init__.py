@@ -5,12 +5,11 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import shutil
-import tempfile
 from pathlib import Path
 
-from plate_jax.data import crosstask, synthetic, ur5
+from plate_jax.data import crosstask, splits, synthetic, ur5
 from plate_jax.data.pipeline import LoadReport, PlanningSet
+from plate_jax.data.windows import build_windows
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,35 +27,39 @@ CROSSTASK_HELP = (
 )
 
 
-def load_datasets(data) -> Datasets:
+def load_datasets(data_config) -> Datasets:
     """The planning sets a `config.data` block describes: source crosstask (a release on disk), synthetic (a
-    generated world, or generated features on the real annotations of `data.annotations`) or ur5 (the simulator)."""
-    if data.source == "ur5":
-        return Datasets(*ur5.load(data))
-    features_dir = data.features_dir or None
-    if data.source == "synthetic" and data.annotations:
-        root = Path(data.annotations)
-        features_dir = generated_features(root, synthetic.FeatureConfig(**data.features), Path(data.cache_dir))
-    elif data.source == "synthetic":
-        root = synthetic_world(data)
-    elif data.source == "crosstask":
-        if not data.root:
+    generated world, or generated features on the real annotations of its `annotations`) or ur5 (the simulator)."""
+    if data_config.source == "ur5":
+        return Datasets(*ur5.load(data_config))
+    features_dir = data_config.features_dir or None
+    if data_config.source == "synthetic" and data_config.annotations:
+        root = Path(data_config.annotations)
+        features_dir = generated_features(
+            root, synthetic.FeatureConfig(**data_config.features), Path(data_config.cache_dir)
+        )
+    elif data_config.source == "synthetic":
+        root = synthetic_world(data_config)
+    elif data_config.source == "crosstask":
+        if not data_config.root:
             raise ValueError(CROSSTASK_HELP)
-        root = Path(data.root)
+        root = Path(data_config.root)
     else:
-        raise ValueError(f"config.data.source must be 'crosstask', 'synthetic' or 'ur5', got {data.source!r}")
-    release = crosstask.load_release(root, features_dir=features_dir, vocabulary=data.vocabulary)
-    split = crosstask.make_split(
+        raise ValueError(
+            f"config.data_config.source must be 'crosstask', 'synthetic' or 'ur5', got {data_config.source!r}"
+        )
+    release = crosstask.load_release(root, features_dir=features_dir, vocabulary=data_config.vocabulary)
+    split = splits.make_split(
         release,
-        data.split,
-        seed=data.split_seed,
-        test_fraction=data.test_fraction,
-        val_fraction=data.val_fraction,
-        train_file=data.train_file or None,
-        test_file=data.test_file or None,
+        data_config.split,
+        seed=data_config.split_seed,
+        test_fraction=data_config.test_fraction,
+        val_fraction=data_config.val_fraction,
+        train_file=data_config.train_file or None,
+        test_file=data_config.test_file or None,
     )
     sets = {
-        part: crosstask.build_windows(release, getattr(split, part), data.horizon, delta=data.delta)
+        part: build_windows(release, getattr(split, part), data_config.horizon, delta=data_config.delta)
         for part in ("train", "val", "test")
     }
     report = release.report.merged(split.report)
@@ -65,12 +68,12 @@ def load_datasets(data) -> Datasets:
     return Datasets(**sets, report=report)
 
 
-def synthetic_world(data) -> Path:
-    """The world `data.world` / `data.features` describe, generated into data.cache_dir on first use."""
-    world = synthetic.WorldConfig(**data.world)
-    features = synthetic.FeatureConfig(**data.features)
+def synthetic_world(data_config) -> Path:
+    """The world a config.data block's `world` and `features` describe, generated into its cache_dir on first use."""
+    world = synthetic.WorldConfig(**data_config.world)
+    features = synthetic.FeatureConfig(**data_config.features)
     key = json.dumps([dataclasses.asdict(world), dataclasses.asdict(features)], sort_keys=True)
-    root = Path(data.cache_dir) / f"synthetic-{hashlib.sha256(key.encode()).hexdigest()[:12]}"
+    root = Path(data_config.cache_dir) / f"synthetic-{hashlib.sha256(key.encode()).hexdigest()[:12]}"
     if not root.exists():
         print(f"generating the synthetic world into {root} (first use)")
         synthetic.generate_world(root, world, features)
@@ -83,11 +86,6 @@ def generated_features(annotations_root: Path, features: synthetic.FeatureConfig
     out = cache_dir / f"features-{hashlib.sha256(key.encode()).hexdigest()[:12]}"
     if not out.exists():
         print(f"generating features for the annotations in {annotations_root} into {out} (first use)")
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=cache_dir))
-        try:
+        with synthetic.staged(out) as staging:
             synthetic.synthesize_features(annotations_root, staging, features, progress=True)
-            synthetic.publish(staging, out)
-        finally:
-            shutil.rmtree(staging, ignore_errors=True)
     return out

@@ -1,11 +1,13 @@
-"""Read a CrossTask release from disk (Zhukov et al., CVPR 2019) and cut it into planning windows.
+"""Read a CrossTask release from disk (Zhukov et al., CVPR 2019): its tasks, vocabulary, annotated videos and features.
+
+Splits (splits.py) and planning windows (windows.py) are cut from the Release read here.
 
 The layout, as the official zips unpack under a data root:
 
     ROOT/crosstask_release/tasks_primary.txt    6-line cards: id, name, URL, step count, steps (comma-separated), blank
     ROOT/crosstask_release/videos.csv           task,vid,url (no header); videos_val.csv lists the official test videos
     ROOT/crosstask_release/annotations/T_V.csv  step,start,end (1-based step of task T's card, float seconds, no header)
-    ROOT/crosstask_features/V.npy               [n_seconds, D] float per-second features (D = 3200 in the release)
+    ROOT/crosstask_features/V.npy               [n_seconds, O] float per-second features (O = 3200 in the release)
 
 Annotation quirks, and what is done with them: segment lines are sorted by start time (ties keep file order), so an
 unsorted file reads as its timeline; overlapping segments are kept, each observation taken at its own start (the goal at
@@ -18,17 +20,14 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import math
-from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
-from plate_jax.data.pipeline import LoadReport, PlanningSet
+from plate_jax.data.pipeline import LoadReport
 
 VOCABULARIES = ("merged", "task_specific")
-PROTOCOLS = ("random", "official", "file")
 
 
 class ReleaseFormatError(ValueError):
@@ -48,9 +47,9 @@ class Task:
 class Video:
     vid: str
     task: int  # index into Release.tasks
-    actions: np.ndarray  # [S] int32 action ids, in start order
-    starts: np.ndarray  # [S] float64 seconds
-    ends: np.ndarray  # [S] float64 seconds
+    actions: np.ndarray  # [A] int32 action ids of the A annotated segments, in start order
+    starts: np.ndarray  # [A] float64 seconds
+    ends: np.ndarray  # [A] float64 seconds
     features: Path | None = None  # the .npy file; None when read without features
     num_seconds: int | None = None  # rows of the feature file
 
@@ -68,26 +67,6 @@ class Release:
 
     def video_index(self) -> dict[str, int]:
         return {video.vid: i for i, video in enumerate(self.videos)}
-
-
-@dataclasses.dataclass(frozen=True)
-class Split:
-    """Disjoint train / validation / test video ids, and what the split could not place."""
-
-    train: tuple[str, ...]
-    val: tuple[str, ...]
-    test: tuple[str, ...]
-    report: LoadReport = dataclasses.field(default_factory=LoadReport)
-
-    def __post_init__(self):
-        parts = {"train": self.train, "val": self.val, "test": self.test}
-        for name, ids in parts.items():
-            if len(set(ids)) != len(ids):
-                raise AssertionError(f"split {name} lists a video twice")
-        for a, b in (("train", "val"), ("train", "test"), ("val", "test")):
-            shared = set(parts[a]) & set(parts[b])
-            if shared:
-                raise AssertionError(f"videos in both {a} and {b}: {sorted(shared)[:5]}")
 
 
 def release_dir(root: str | Path) -> Path:
@@ -194,115 +173,6 @@ def load_release(root: str | Path, *, features_dir: str | Path | None = None, vo
     return dataclasses.replace(annotations, videos=tuple(videos), feature_dim=feature_dim)
 
 
-def make_split(
-    release: Release,
-    protocol: str = "random",
-    *,
-    seed: int = 0,
-    test_fraction: float = 0.3,
-    val_fraction: float = 0.1,
-    train_file: str | Path | None = None,
-    test_file: str | Path | None = None,
-) -> Split:
-    """Train / validation / test video ids under one protocol.
-
-    random: the paper's per-task random split, `test_fraction` of each task's videos in test, drawn with `seed`.
-    official: test = the videos of videos_val.csv (the PlaTe / SCHEMA protocol).
-    file: test (and, if given, train) from published split files, JSON [{vid, task, ...}] or CSV `task,vid`;
-        without a train file, train is every other video.
-    Validation is `val_fraction` of each task's training videos, drawn with `seed`; model selection uses it, never test.
-    """
-    report = LoadReport()
-    available = {video.vid for video in release.videos}
-    if protocol == "random":
-        test = _per_task_sample(release, available, test_fraction, seed)
-        train = available - test
-    elif protocol == "official":
-        test = release.official_test & available
-        train = available - test
-    elif protocol == "file":
-        if test_file is None:
-            raise ValueError("protocol 'file' needs test_file (and optionally train_file)")
-        test = _read_split_file(test_file, available, report)
-        train = _read_split_file(train_file, available, report) if train_file is not None else available - test
-        for vid in sorted(available - train - test):
-            report.skip("video in neither split file", vid)
-    else:
-        raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
-    val = _per_task_sample(release, train, val_fraction, seed + 1)
-    order = release.video_index()
-    split = Split(*(tuple(sorted(ids, key=order.__getitem__)) for ids in (train - val, val, test)), report)
-    report.kept.append(
-        f"split {protocol}: {len(split.train)} train, {len(split.val)} validation, {len(split.test)} test videos"
-    )
-    return split
-
-
-def build_windows(release: Release, vids: Iterable[str], horizon: int, *, delta: float = 2.0) -> PlanningSet:
-    """Every run of `horizon` consecutive steps of each video, as planning problems.
-
-    o_t is the mean of the feature rows whose second's midpoint lies in [start_t - delta/2, start_t + delta/2), and
-    o_{T+1} = o_g the same around the end of step T; windows are clamped to the video and hold at least one row.
-    Videos with fewer than `horizon` steps, or whose needed rows are not finite, are skipped and counted.
-    """
-    if horizon < 1:
-        raise ValueError(f"horizon must be >= 1, got {horizon}")
-    if release.feature_dim is None:
-        raise ValueError("build_windows needs a release loaded with features (load_release)")
-    index = release.video_index()
-    report = LoadReport()
-    obs, actions, task, video_ids = [], [], [], []
-    for vid in vids:
-        if vid not in index:
-            raise KeyError(f"video {vid!r} is not in the release loaded from {release.root}")
-        video = release.videos[index[vid]]
-        num_windows = len(video.actions) - horizon + 1
-        if num_windows < 1:
-            report.skip(f"video with fewer than T={horizon} steps", vid)
-            continue
-        starts_SxD, ends_SxD = _step_observations(video, delta)
-        if not (np.isfinite(starts_SxD).all() and np.isfinite(ends_SxD).all()):
-            report.skip("video with non-finite features", vid)
-            continue
-        steps_WxT = np.arange(num_windows)[:, None] + np.arange(horizon)
-        obs.append(np.concatenate([starts_SxD[steps_WxT], ends_SxD[steps_WxT[:, -1:]]], 1).astype(np.float32))
-        actions.append(np.asarray(video.actions, np.int32)[steps_WxT])
-        task += [video.task] * num_windows
-        video_ids += [index[vid]] * num_windows
-    dim = release.feature_dim
-    planning_set = PlanningSet(
-        obs=np.concatenate(obs) if obs else np.zeros((0, horizon + 1, dim), np.float32),
-        actions=np.concatenate(actions) if actions else np.zeros((0, horizon), np.int32),
-        task=np.asarray(task, np.int32),
-        video=np.asarray(video_ids, np.int32),
-        action_names=release.action_names,
-        task_names=tuple(t.name for t in release.tasks),
-        video_names=tuple(v.vid for v in release.videos),
-        report=report,
-    )
-    report.kept.append(f"T={horizon}: {len(planning_set)} windows from {len(set(video_ids))} videos")
-    return planning_set
-
-
-def window_rows(center: float, delta: float, num_seconds: int) -> tuple[int, int]:
-    """Rows [lo, hi) whose second's midpoint r + 0.5 is in [center - delta/2, center + delta/2), clamped, non-empty."""
-    lo = math.ceil(center - delta / 2 - 0.5)
-    hi = math.ceil(center + delta / 2 - 0.5)
-    lo = min(max(lo, 0), num_seconds - 1)
-    return lo, min(max(hi, lo + 1), num_seconds)
-
-
-def _step_observations(video: Video, delta: float) -> tuple[np.ndarray, np.ndarray]:
-    """Mean features around each step's start and around each step's end: two [S, D] arrays."""
-    features = np.load(video.features, mmap_mode="r", allow_pickle=False)
-    n = video.num_seconds
-
-    def around(centers: np.ndarray) -> np.ndarray:
-        return np.stack([features[slice(*window_rows(c, delta, n))].mean(0, dtype=np.float64) for c in centers])
-
-    return around(video.starts), around(video.ends)
-
-
 def _feature_shape(path: Path) -> tuple[int, int] | None:
     """(n_seconds, D) from a feature file's header; None if it cannot be read. Never unpickles."""
     try:
@@ -404,47 +274,3 @@ def _read_annotation(path: Path, num_steps: int) -> tuple[np.ndarray, np.ndarray
     rows.sort()
     steps = np.asarray([r[2] for r in rows], np.int32)
     return steps, np.asarray([r[0] for r in rows], np.float64), np.asarray([r[3] for r in rows], np.float64)
-
-
-def _per_task_sample(release: Release, ids: set[str], fraction: float, seed: int) -> set[str]:
-    """round(fraction * n) of each task's videos among `ids`, drawn with `seed`."""
-    if not 0 <= fraction < 1:
-        raise ValueError(f"split fractions must lie in [0, 1), got {fraction}")
-    rng = np.random.default_rng(seed)
-    chosen: set[str] = set()
-    for t in range(len(release.tasks)):
-        members = sorted(v.vid for v in release.videos if v.task == t and v.vid in ids)
-        count = round(fraction * len(members))
-        chosen.update(members[i] for i in rng.permutation(len(members))[:count])
-    return chosen
-
-
-def _read_split_file(path: str | Path, available: set[str], report: LoadReport) -> set[str]:
-    """The vids of a published split file; entries for videos the release did not load are counted, not kept."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"split file {path} does not exist")
-    vids: list[str] = []
-    if path.suffix == ".json":
-        entries = json.loads(path.read_text(encoding="utf-8"))
-        if not isinstance(entries, list):
-            raise ReleaseFormatError(f"{path}: expected a JSON list of {{vid, task}} objects")
-        for number, entry in enumerate(entries):
-            if not isinstance(entry, dict) or not isinstance(entry.get("vid"), str):
-                raise ReleaseFormatError(f"{path}: entry {number} is not an object with a string 'vid': {entry!r}")
-            vids.append(entry["vid"])
-    else:
-        with path.open(newline="", encoding="utf-8") as f:
-            for number, row in enumerate(csv.reader(f), start=1):
-                if not row:
-                    continue
-                if len(row) < 2 or not row[1].strip():
-                    raise ReleaseFormatError(f"{path}:{number}: expected task,vid, got {','.join(row)!r}")
-                vids.append(row[1].strip())
-    kept = set()
-    for vid in vids:
-        if vid in available:
-            kept.add(vid)
-        else:
-            report.skip(f"{path.name} entry not in the loaded release", vid)
-    return kept

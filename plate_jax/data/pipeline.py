@@ -96,7 +96,7 @@ def epoch_order(num_examples: int, seed: int, epoch: int) -> np.ndarray:
 
 
 def batches(
-    data: PlanningSet,
+    windows: PlanningSet,
     batch_size: int,
     *,
     seed: int,
@@ -114,10 +114,10 @@ def batches(
         raise ValueError(f"global batch of {batch_size} does not split evenly over {process_count} processes")
     if process_count > 1 and not drop_remainder:
         raise ValueError("batches split over processes must drop the remainder (every process needs a full share)")
-    order = epoch_order(len(data), seed, epoch) if shuffle else np.arange(len(data))
+    order = epoch_order(len(windows), seed, epoch) if shuffle else np.arange(len(windows))
     stop = len(order) - len(order) % batch_size if drop_remainder else len(order)
     share = batch_size // process_count
-    arrays = data.arrays()
+    arrays = windows.arrays()
     for begin in range(0, stop, batch_size):
         index = order[begin : begin + batch_size][process_index * share : (process_index + 1) * share]
         yield {key: value[index] for key, value in arrays.items()}

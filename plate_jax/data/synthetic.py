@@ -18,18 +18,21 @@ is weak, while a learned encoder that compares o_t with o_g (same video, same of
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import math
 import os
 import shutil
 import tempfile
 import zlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from plate_jax.data import crosstask
+from plate_jax.data.windows import build_windows
 
 VERBS = (
     "add", "pour", "cut", "stir", "mix", "place", "remove", "attach", "spread", "press", "fold", "heat", "wash",
@@ -86,25 +89,28 @@ def generate_world(out: str | Path, world: WorldConfig = WorldConfig(), features
     out = Path(out)
     if out.exists():
         raise FileExistsError(f"{out} already exists; choose a new folder or delete it")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with staged(out) as staging:
         _write_release(staging / "crosstask_release", world)
         synthesize_features(staging, staging / "crosstask_features", features)
-        publish(staging, out)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return out
 
 
-def publish(staging: Path, out: Path) -> None:
-    """Rename a finished folder into place. If another process (one of a multi-process run) got there first with
-    the same deterministic content, theirs is kept and ours is dropped by the caller."""
+@contextlib.contextmanager
+def staged(out: Path) -> Iterator[Path]:
+    """A fresh folder beside OUT to write into, renamed to OUT when the block completes and removed in any case, so
+    OUT is complete or absent. If another process (one of a multi-process run) published OUT first, with the same
+    deterministic content, theirs is kept."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        os.replace(staging, out)
-    except OSError:
-        if not out.is_dir():
-            raise
+        yield staging
+        try:
+            os.replace(staging, out)
+        except OSError:
+            if not out.is_dir():
+                raise
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
 
 
 def synthesize_features(
@@ -130,10 +136,10 @@ def synthesize_features(
 class FeatureBasis:
     """The random directions a world's features are made of, and which action pairs look alike."""
 
-    action_VxD: np.ndarray
-    state_VxD: np.ndarray
-    task_KxD: np.ndarray
-    appearance_RxD: np.ndarray
+    action_VxO: np.ndarray
+    state_VxO: np.ndarray
+    task_JxO: np.ndarray
+    appearance_ZxO: np.ndarray
     lookalikes: tuple[tuple[int, int], ...]
 
     @classmethod
@@ -152,19 +158,19 @@ class FeatureBasis:
     def render(self, video: crosstask.Video, rng: np.random.Generator, config: FeatureConfig) -> np.ndarray:
         last_end = float(video.ends.max()) if len(video.ends) else 0.0
         num_seconds = max(1, math.ceil(last_end + rng.uniform(0, config.max_tail_seconds)))
-        mid_N = np.arange(num_seconds) + 0.5
-        active_NxS = (video.starts[None] <= mid_N[:, None]) & (mid_N[:, None] < video.ends[None])
-        done_NxS = video.ends[None] <= mid_N[:, None]
+        mid_U = np.arange(num_seconds) + 0.5
+        active_UxA = (video.starts[None] <= mid_U[:, None]) & (mid_U[:, None] < video.ends[None])
+        done_UxA = video.ends[None] <= mid_U[:, None]
         # The current action is the latest-started active segment; the state is the set of finished actions.
-        current_N = np.where(active_NxS.any(1), video.actions[np.argmax(np.cumsum(active_NxS, 1), 1)], -1)
-        done_NxV = np.zeros((num_seconds, len(self.action_VxD)), np.float32)
+        current_U = np.where(active_UxA.any(1), video.actions[np.argmax(np.cumsum(active_UxA, 1), 1)], -1)
+        done_UxV = np.zeros((num_seconds, len(self.action_VxO)), np.float32)
         for s, a in enumerate(video.actions):
-            done_NxV[done_NxS[:, s], a] = 1.0
-        features = config.noise * rng.standard_normal((num_seconds, self.action_VxD.shape[1]), np.float32)
-        features += config.state_weight * (done_NxV @ self.state_VxD)
-        features += np.where(current_N[:, None] >= 0, config.action_weight * self.action_VxD[current_N], 0)
-        offset = config.appearance_gap * rng.standard_normal(len(self.appearance_RxD), np.float32)
-        features += config.task_weight * self.task_KxD[video.task] + offset @ self.appearance_RxD
+            done_UxV[done_UxA[:, s], a] = 1.0
+        features = config.noise * rng.standard_normal((num_seconds, self.action_VxO.shape[1]), np.float32)
+        features += config.state_weight * (done_UxV @ self.state_VxO)
+        features += np.where(current_U[:, None] >= 0, config.action_weight * self.action_VxO[current_U], 0)
+        offset = config.appearance_gap * rng.standard_normal(len(self.appearance_ZxO), np.float32)
+        features += config.task_weight * self.task_JxO[video.task] + offset @ self.appearance_ZxO
         return features.astype(np.float32)
 
 
@@ -293,7 +299,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"error: {error}") from None
     report = release.report
     for horizon in (3, 4):
-        report = report.merged(crosstask.build_windows(release, [v.vid for v in release.videos], horizon).report)
+        report = report.merged(build_windows(release, [v.vid for v in release.videos], horizon).report)
     print(report)
 
 

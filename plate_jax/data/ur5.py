@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from plate_jax import distributed
 from plate_jax.data.pipeline import LoadReport, PlanningSet
 from plate_jax.envs import reacher, render
 
@@ -32,22 +33,18 @@ class UR5Config:
     seed: int = 0  # demonstrations, episodes and appearances
 
 
-def render_frames(tips_Nx3, blocks_Nx3, appearances: render.Appearance, key, size: int) -> np.ndarray:
-    """uint8 [N, size, size, 3], rendered in fixed-size vmapped batches (one compiled shape)."""
-    n = len(tips_Nx3)
-    pad = -n % RENDER_BATCH
-    padded = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad, 0)]), (tips_Nx3, blocks_Nx3, appearances))
-    keys = jax.random.split(key, n + pad)
-    chunks = []
-    for start in range(0, n + pad, RENDER_BATCH):
-        part = jax.tree.map(lambda x, s=start: x[s : s + RENDER_BATCH], (*padded, keys))
-        chunks.append(np.asarray(_render_batch(*part, size=size)))
-    return np.concatenate(chunks)[:n]
+def render_frames(tips_Bx3, blocks_Bx3, appearances: render.Appearance, key, size: int) -> np.ndarray:
+    """uint8 [B, size, size, 3], rendered in batches of RENDER_BATCH (one compiled shape) over this process's
+    devices."""
+    scenes = (tips_Bx3, blocks_Bx3, appearances, jax.random.key_data(jax.random.split(key, len(tips_Bx3))))
+    return distributed.sharded_map(
+        lambda _, batch: _render_batch(*batch, size=size), None, scenes, batch_size=RENDER_BATCH
+    )
 
 
 @functools.partial(jax.jit, static_argnames="size")
-def _render_batch(tips_Bx3, blocks_Bx3, appearances, keys, *, size: int):
-    return jax.vmap(lambda t, b, a, k: render.render(t, b, a, k, size))(tips_Bx3, blocks_Bx3, appearances, keys)
+def _render_batch(tips_Bx3, blocks_Bx3, appearances, key_data, *, size: int):
+    return render.render_many(tips_Bx3, blocks_Bx3, appearances, jax.random.wrap_key_data(key_data), size)
 
 
 def _appearances(key, count: int, *, held_out: bool, num_distractors: int) -> render.Appearance:
@@ -128,19 +125,21 @@ def evaluation_windows(config: UR5Config, env: reacher.ReacherConfig, horizon: i
     return _planning_set(frames, np.asarray(episodes.moves), np.arange(e), "episode")
 
 
-def load(data) -> tuple[PlanningSet, PlanningSet, PlanningSet, LoadReport]:
+def load(data_config) -> tuple[PlanningSet, PlanningSet, PlanningSet, LoadReport]:
     """train / val / test PlanningSets for a `config.data` block with source "ur5"."""
-    config, env = UR5Config(**data.ur5), reacher.ReacherConfig(**data.reacher)
+    config, env = UR5Config(**data_config.ur5), reacher.ReacherConfig(**data_config.reacher)
     root = jax.random.key(config.seed)
     train, pairs = demonstration_windows(
-        config, env, data.horizon, jax.random.fold_in(root, 0), config.num_demos, "demo"
+        config, env, data_config.horizon, jax.random.fold_in(root, 0), config.num_demos, "demo"
     )
-    val, _ = demonstration_windows(config, env, data.horizon, jax.random.fold_in(root, 1), config.num_val_demos, "val")
-    test = evaluation_windows(config, env, data.horizon)
+    val, _ = demonstration_windows(
+        config, env, data_config.horizon, jax.random.fold_in(root, 1), config.num_val_demos, "val"
+    )
+    test = evaluation_windows(config, env, data_config.horizon)
     report = LoadReport(kept=[
         f"UR5 reacher: {config.num_demos} demonstrations, {pairs} image-action pairs, {config.image_size}x"
         f"{config.image_size} images",
-        f"T={data.horizon}: {len(train)} training windows, {len(val)} validation windows ({config.num_val_demos} "
-        f"demonstrations), {len(test)} test episodes",
+        f"T={data_config.horizon}: {len(train)} training windows, {len(val)} validation windows "
+        f"({config.num_val_demos} demonstrations), {len(test)} test episodes",
     ])  # fmt: skip
     return train, val, test, report

@@ -29,21 +29,21 @@ class BeamPlanner:
     model: object
     beam_size: int = 1
 
-    def __call__(self, params, images_BxHxWx3, goals_BxHxWx3, horizon: int) -> jax.Array:
+    def __call__(self, params, images_BxYxXx3, goals_BxYxXx3, horizon: int) -> jax.Array:
         return plan(
-            self.model, params, images_BxHxWx3, goals_BxHxWx3, horizon=horizon, beam_size=self.beam_size
+            self.model, params, images_BxYxXx3, goals_BxYxXx3, horizon=horizon, beam_size=self.beam_size
         ).actions
 
 
 @dataclasses.dataclass(frozen=True)
 class RetrievalPlanner:
-    """The plan of the training window nearest (L2 on pixels) on (o_1, o_g); params: (endpoints [N, 2, H, W, 3]
+    """The plan of the training window nearest (L2 on pixels) on (o_1, o_g); params: (endpoints [N, 2, Y, X, 3]
     uint8, actions [N, T])."""
 
-    def __call__(self, params, images_BxHxWx3, goals_BxHxWx3, horizon: int) -> jax.Array:
+    def __call__(self, params, images_BxYxXx3, goals_BxYxXx3, horizon: int) -> jax.Array:
         endpoints, actions = params
         x_train = endpoints.reshape(len(endpoints), -1).astype(jnp.float32)
-        x = jnp.stack([images_BxHxWx3, goals_BxHxWx3], 1).reshape(len(images_BxHxWx3), -1).astype(jnp.float32)
+        x = jnp.stack([images_BxYxXx3, goals_BxYxXx3], 1).reshape(len(images_BxYxXx3), -1).astype(jnp.float32)
         nearest = ((x_train**2).sum(1)[None] - 2 * x @ x_train.T).argmin(1)
         return actions[nearest][:, :horizon]
 
@@ -52,26 +52,24 @@ class RetrievalPlanner:
 class RandomPlanner:
     """Uniform over the 7 actions; params: a PRNG key."""
 
-    def __call__(self, key, images_BxHxWx3, goals_BxHxWx3, horizon: int) -> jax.Array:
+    def __call__(self, key, images_BxYxXx3, goals_BxYxXx3, horizon: int) -> jax.Array:
         key = jax.random.fold_in(key, horizon)
-        return jax.random.randint(key, (len(images_BxHxWx3), horizon), 0, len(reacher.ACTIONS))
+        return jax.random.randint(key, (len(images_BxYxXx3), horizon), 0, len(reacher.ACTIONS))
 
 
 @dataclasses.dataclass(frozen=True)
 class NonePlanner:
     """Always None: never moves (a sanity check: 0% unless the start is already within 5 cm)."""
 
-    def __call__(self, params, images_BxHxWx3, goals_BxHxWx3, horizon: int) -> jax.Array:
-        return jnp.zeros((len(images_BxHxWx3), horizon), jnp.int32)
+    def __call__(self, params, images_BxYxXx3, goals_BxYxXx3, horizon: int) -> jax.Array:
+        return jnp.zeros((len(images_BxYxXx3), horizon), jnp.int32)
 
 
 def episode_images(episodes: reacher.Episode, appearances: render.Appearance, key, size: int):
     """The start image (fingertip at the start) and the goal image (fingertip at the block) of every episode."""
     keys = jax.random.split(key, (len(episodes.start), 2))
-    draw = jax.vmap(lambda tip, block, a, k: render.render(tip, block, a, k, size))
-    return draw(episodes.start, episodes.block, appearances, keys[:, 0]), draw(
-        episodes.block, episodes.block, appearances, keys[:, 1]
-    )
+    starts = render.render_many(episodes.start, episodes.block, appearances, keys[:, 0], size)
+    return starts, render.render_many(episodes.block, episodes.block, appearances, keys[:, 1], size)
 
 
 def execute(env: reacher.ReacherConfig, start_Ex3, actions_ExT, key) -> jax.Array:
@@ -114,9 +112,7 @@ def run(
             )
             if t + 1 < horizon:  # the image the next plan starts from
                 keys = jax.random.split(jax.random.fold_in(replan_key, t), len(action))
-                images = jax.vmap(lambda tip, block, a, k: render.render(tip, block, a, k, size))(
-                    position, episodes.block, appearances, keys
-                )
+                images = render.render_many(position, episodes.block, appearances, keys, size)
             taken.append(action)
             positions.append(position)
         actions, positions = jnp.stack(taken, 1), jnp.stack(positions, 1)

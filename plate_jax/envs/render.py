@@ -35,9 +35,9 @@ class Appearance(NamedTuple):
     block: jax.Array  # [3]
     floor: jax.Array  # [2, 3] the checker's two colours
     sky: jax.Array  # [3]
-    distractor_min: jax.Array  # [D, 3] corners of cubes on the floor
-    distractor_max: jax.Array  # [D, 3]
-    distractor_colour: jax.Array  # [D, 3]
+    distractor_min: jax.Array  # [M, 3] corners of cubes on the floor
+    distractor_max: jax.Array  # [M, 3]
+    distractor_colour: jax.Array  # [M, 3]
     noise: jax.Array  # [] std of the pixel noise, in 0-255 units
 
 
@@ -134,39 +134,39 @@ def _scene(tip_3: jax.Array, block_3: jax.Array, appearance: Appearance) -> _Sce
                   boxes_min, boxes_max, colours)  # fmt: skip
 
 
-def _capsules(o, d, a_Cx3, b_Cx3, r_C):
+def _capsules(o, d, a_Mx3, b_Mx3, r_M):
     """Ray-capsule distances [C] (FAR: no hit), for a unit ray o + t d."""
-    ba, oa = b_Cx3 - a_Cx3, o - a_Cx3
+    ba, oa = b_Mx3 - a_Mx3, o - a_Mx3
     baba, bard, baoa = (ba * ba).sum(-1), ba @ d, (ba * oa).sum(-1)
     rdoa, oaoa = oa @ d, (oa * oa).sum(-1)
-    qa, qb, qc = baba - bard**2, baba * rdoa - baoa * bard, baba * oaoa - baoa**2 - r_C**2 * baba
+    qa, qb, qc = baba - bard**2, baba * rdoa - baoa * bard, baba * oaoa - baoa**2 - r_M**2 * baba
     h = qb**2 - qa * qc
     t_body = (-qb - jnp.sqrt(jnp.maximum(h, 0.0))) / jnp.where(qa == 0, 1e-12, qa)
     y = baoa + t_body * bard
     body = (h >= 0) & (y > 0) & (y < baba) & (t_body > 0)
-    oc = jnp.where((y <= 0)[:, None], oa, o - b_Cx3)  # the nearer cap
-    cb, cc = oc @ d, (oc * oc).sum(-1) - r_C**2
+    oc = jnp.where((y <= 0)[:, None], oa, o - b_Mx3)  # the nearer cap
+    cb, cc = oc @ d, (oc * oc).sum(-1) - r_M**2
     ch = cb**2 - cc
     t_cap = -cb - jnp.sqrt(jnp.maximum(ch, 0.0))
     cap = (h >= 0) & (ch > 0) & (t_cap > 0)
     return jnp.where(body, t_body, jnp.where(cap, t_cap, FAR))
 
 
-def _spheres(o, d, c_Sx3, r_S):
-    oc = o - c_Sx3
-    b, c = oc @ d, (oc * oc).sum(-1) - r_S**2
+def _spheres(o, d, c_Mx3, r_M):
+    oc = o - c_Mx3
+    b, c = oc @ d, (oc * oc).sum(-1) - r_M**2
     h = b**2 - c
     t = -b - jnp.sqrt(jnp.maximum(h, 0.0))
     return jnp.where((h > 0) & (t > 0), t, FAR)
 
 
-def _boxes(o, d, low_Xx3, high_Xx3):
+def _boxes(o, d, low_Mx3, high_Mx3):
     """Ray-box distances [X] and the axis [X] of the face hit."""
     inv = 1.0 / jnp.where(jnp.abs(d) < 1e-9, 1e-9, d)
-    t1, t2 = (low_Xx3 - o) * inv, (high_Xx3 - o) * inv
-    near_Xx3 = jnp.minimum(t1, t2)
-    t_near, t_far = near_Xx3.max(-1), jnp.maximum(t1, t2).min(-1)
-    return jnp.where((t_near < t_far) & (t_near > 0), t_near, FAR), near_Xx3.argmax(-1)
+    t1, t2 = (low_Mx3 - o) * inv, (high_Mx3 - o) * inv
+    near_Mx3 = jnp.minimum(t1, t2)
+    t_near, t_far = near_Mx3.max(-1), jnp.maximum(t1, t2).min(-1)
+    return jnp.where((t_near < t_far) & (t_near > 0), t_near, FAR), near_Mx3.argmax(-1)
 
 
 def _floor(o, d):
@@ -214,9 +214,16 @@ def _shade(scene: _Scene, appearance: Appearance, o, d):
 
 
 def render(tip_3: jax.Array, block_3: jax.Array, appearance: Appearance, key: jax.Array, size: int = 128) -> jax.Array:
-    """The scene with the fingertip at tip_3 and the block at block_3: uint8 [size, size, 3]. vmap for batches."""
+    """The scene with the fingertip at tip_3 and the block at block_3: uint8 [size, size, 3]."""
     scene = _scene(tip_3, block_3, appearance)
     rays = camera_rays(appearance, size).reshape(-1, 3)
     rgb = jax.vmap(lambda d: _shade(scene, appearance, appearance.eye, d))(rays).reshape(size, size, 3)
     noisy = rgb * 255 + appearance.noise * jax.random.normal(key, rgb.shape)
     return jnp.clip(jnp.round(noisy), 0, 255).astype(jnp.uint8)
+
+
+def render_many(tips_Bx3, blocks_Bx3, appearances: Appearance, keys_B, size: int = 128) -> jax.Array:
+    """`render` over a batch of scenes: uint8 [B, size, size, 3]."""
+    return jax.vmap(lambda tip, block, a, key: render(tip, block, a, key, size))(
+        tips_Bx3, blocks_Bx3, appearances, keys_B
+    )

@@ -27,26 +27,32 @@ def _figures_dir(workdir: Path) -> Path | None:
 
 
 def write_all(workdir: Path, test: PlanningSet, plans_NxT: np.ndarray, planner: str, num_examples: int) -> list[Path]:
-    """WORKDIR/figures/{training_curves,plans}.png; without matplotlib, says how to get it and writes nothing."""
+    """WORKDIR/figures/{training_curves,plans}.png, their paths printed; without matplotlib, says how to get it and
+    writes nothing."""
     out = _figures_dir(workdir)
     if out is None:
         return []
     paths = [training_curves(workdir / "metrics.jsonl", out / "training_curves.png")]
     paths.append(plans_figure(test, plans_NxT, planner, num_examples, out / "plans.png"))
-    return paths
+    return _printed(paths)
 
 
-def write_reaching(workdir: Path, episodes, appearances, positions_ExT1x3, size: int, num_examples: int) -> list[Path]:
+def write_reaching(workdir: Path, episodes, appearances, positions_ExNx3, size: int, num_examples: int) -> list[Path]:
     """WORKDIR/figures/{training_curves,episodes}.png for the reaching benchmark (matplotlib, as write_all)."""
     out = _figures_dir(workdir)
     if out is None:
         return []
     paths = [training_curves(workdir / "metrics.jsonl", out / "training_curves.png")]
-    paths.append(episodes_figure(episodes, appearances, positions_ExT1x3, size, num_examples, out / "episodes.png"))
+    paths.append(episodes_figure(episodes, appearances, positions_ExNx3, size, num_examples, out / "episodes.png"))
+    return _printed(paths)
+
+
+def _printed(paths: list[Path]) -> list[Path]:
+    print("figures: " + ", ".join(str(path) for path in paths))
     return paths
 
 
-def episodes_figure(episodes, appearances, positions_ExT1x3, size: int, num_examples: int, out: Path) -> Path:
+def episodes_figure(episodes, appearances, positions_ExNx3, size: int, num_examples: int, out: Path) -> Path:
     """Start and goal images of a few episodes, the executed fingertip path drawn over the start image."""
     import matplotlib.pyplot as plt
 
@@ -56,7 +62,7 @@ def episodes_figure(episodes, appearances, positions_ExT1x3, size: int, num_exam
     fig, axes = plt.subplots(2, len(picks), figsize=(2.4 * len(picks), 5), squeeze=False)
     for column, i in enumerate(picks):
         appearance = jax.tree.map(lambda x, i=i: x[i], appearances)
-        pixels = np.asarray(jax.vmap(lambda p, a=appearance: render.project(a, p, size))(positions_ExT1x3[i]))
+        pixels = np.asarray(jax.vmap(lambda p, a=appearance: render.project(a, p, size))(positions_ExNx3[i]))
         axes[0, column].imshow(np.asarray(starts[column]))
         axes[0, column].plot(pixels[:, 1], pixels[:, 0], "-o", color="white", markersize=2, linewidth=1)
         axes[1, column].imshow(np.asarray(goals[column]))

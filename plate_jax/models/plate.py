@@ -1,9 +1,10 @@
 """PlaTe's networks (paper section III) in flax.linen.
 
-StateEncoder f maps (o_t, o_g) to a latent state s_t. PlanningTransformer reads tokens concat(s_t, onehot(a_{t-1}))
-(a_0 = zeros, the BOS token) through a causal pre-LayerNorm transformer and predicts, at each position t, the next
-state s_hat_{t+1} and the logits of a_t. Training is teacher-forced over the whole sequence; decoding runs one token at
-a time with an explicit key-value cache (a pytree in and out), so planning costs one token per step.
+The encoder f (models.encoders) maps (o_t, o_g) to a latent state s_t. PlanningTransformer reads tokens
+concat(s_t, onehot(a_{t-1})) (a_0 = zeros, the BOS token) through a causal pre-LayerNorm transformer and predicts, at
+each position t, the next state s_hat_{t+1} and the logits of a_t. Training is teacher-forced over the whole sequence;
+decoding runs one token at a time with an explicit key-value cache (a pytree in and out), so planning costs one token
+per step.
 """
 
 from __future__ import annotations
@@ -12,74 +13,11 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from plate_jax.models.encoders import EncoderConfig, make_encoder
+
 NEG_INF = -1e9  # a large finite number: masked logits stay NaN-free
 
-Cache = list[dict[str, jax.Array]]  # per layer: k, v [B, heads, max_len, head_dim]
-
-
-class StateEncoder(nn.Module):
-    """f(o_t, o_g) for feature vectors: LayerNorm each, Dense(hidden) on concat(o_t, o_g), LeakyReLU, Dense(state_dim).
-
-    The layer norm (one learned per-feature scale and offset, shared by o_t and o_g) puts features of any scale
-    (3200-d CrossTask vectors, generated worlds) in the same regime; the paper does not say how it scaled its inputs.
-    Computed as the same function, faster: the first layer is W_o o_t + W_g o_g, so the goal's term is computed once
-    per sequence rather than once per observation, and the scale and offset are folded into W_o and W_g, so their
-    gradients need no backward pass over the [rows, O] inputs. Each half of the kernel is initialised as its half of
-    one Dense over the 2 O concatenated inputs.
-    """
-
-    hidden: int = 64
-    state_dim: int = 32
-
-    @nn.compact
-    def __call__(self, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
-        """States [B, N, S] of the N observations of each sequence, all with that sequence's goal."""
-        o, h = obs_BxNxO.shape[-1], self.hidden
-        half = nn.initializers.variance_scaling(0.5, "fan_in", "truncated_normal")  # lecun_normal over 2 O inputs
-        scale_O = self.param("input_scale", nn.initializers.ones, (o,))
-        offset_O = self.param("input_offset", nn.initializers.zeros, (o,))
-        obs_OxH, goal_OxH = self.param("obs_kernel", half, (o, h)), self.param("goal_kernel", half, (o, h))
-        bias_H = self.param("bias", nn.initializers.zeros, (h,)) + offset_O @ (obs_OxH + goal_OxH)
-        standardise = lambda x: nn.LayerNorm(use_scale=False, use_bias=False)(x.astype(jnp.float32))  # noqa: E731
-        h_BxNxH = standardise(obs_BxNxO) @ (scale_O[:, None] * obs_OxH)
-        goal_BxH = standardise(goal_BxO) @ (scale_O[:, None] * goal_OxH)
-        return _unit_scale(nn.Dense(self.state_dim)(nn.leaky_relu(h_BxNxH + goal_BxH[:, None] + bias_H)))
-
-
-class ImageStateEncoder(nn.Module):
-    """f(o_t, o_g) for uint8 images: a small conv net over the channel-stacked pair and its difference (which shows
-    what must change; 31% against 15% first-action accuracy on held-out UR5 demonstrations in a 400-step probe), then
-    the same two Dense layers."""
-
-    hidden: int = 64
-    state_dim: int = 32
-    channels: tuple[int, ...] = (16, 32, 32, 32)
-
-    @nn.compact
-    def __call__(self, obs_BxNxHxWx3: jax.Array, goal_BxHxWx3: jax.Array) -> jax.Array:
-        """States [B, N, S] of the N images of each sequence, all with that sequence's goal image."""
-        b, n = obs_BxNxHxWx3.shape[:2]
-        obs = obs_BxNxHxWx3.reshape(b * n, *obs_BxNxHxWx3.shape[2:]).astype(jnp.float32) / 255.0
-        goal = jnp.repeat(goal_BxHxWx3, n, axis=0).astype(jnp.float32) / 255.0
-        x = jnp.concatenate([obs - 0.5, goal - 0.5, obs - goal], -1)
-        for channels in self.channels:
-            x = nn.relu(nn.Conv(channels, (3, 3), strides=(2, 2))(x))
-        x = nn.leaky_relu(nn.Dense(self.hidden)(x.reshape(b, n, -1)))
-        return _unit_scale(nn.Dense(self.state_dim)(x))
-
-
-def make_encoder(name: str, hidden: int, state_dim: int) -> nn.Module:
-    """The encoder f: encoder(obs_BxNx..., goal_Bx...) -> states [B, N, S]."""
-    encoders = {"mlp": StateEncoder, "conv": ImageStateEncoder}
-    if name not in encoders:
-        raise ValueError(f"model.encoder must be one of {sorted(encoders)}, got {name!r}")
-    return encoders[name](hidden, state_dim)
-
-
-def _unit_scale(s_BxS: jax.Array) -> jax.Array:
-    """States with zero mean and unit variance over their L_s entries: the state loss can neither shrink nor inflate
-    them, so its value compares across runs and with a constant predictor's."""
-    return nn.LayerNorm(use_bias=False, use_scale=False, name="state_norm")(s_BxS)
+Cache = list[dict[str, jax.Array]]  # per layer: k, v [B, H, L, Dh]
 
 
 class SelfAttention(nn.Module):
@@ -97,18 +35,19 @@ class SelfAttention(nn.Module):
         d_model = x_BxQxD.shape[-1]
         head_dim = d_model // self.num_heads
         qkv = nn.DenseGeneral((3, self.num_heads, head_dim), use_bias=False, name="qkv")(x_BxQxD)  # [B,Q,3,H,Dh]
-        q_BxHxQxK, k_BxHxQxK, v_BxHxQxK = (jnp.swapaxes(qkv[:, :, i], 1, 2) for i in range(3))
+        q_BxHxQxDh, k_BxHxLxDh, v_BxHxLxDh = (jnp.swapaxes(qkv[:, :, i], 1, 2) for i in range(3))
         if cache is not None:
-            k_BxHxQxK = jax.lax.dynamic_update_slice_in_dim(cache["k"], k_BxHxQxK, index, axis=2)
-            v_BxHxQxK = jax.lax.dynamic_update_slice_in_dim(cache["v"], v_BxHxQxK, index, axis=2)
-            cache = {"k": k_BxHxQxK, "v": v_BxHxQxK}
+            k_BxHxLxDh = jax.lax.dynamic_update_slice_in_dim(cache["k"], k_BxHxLxDh, index, axis=2)
+            v_BxHxLxDh = jax.lax.dynamic_update_slice_in_dim(cache["v"], v_BxHxLxDh, index, axis=2)
+            cache = {"k": k_BxHxLxDh, "v": v_BxHxLxDh}
         query_pos = index + jnp.arange(x_BxQxD.shape[1])
-        mask_QxL = jnp.arange(k_BxHxQxK.shape[2])[None, :] <= query_pos[:, None]
-        logits_BxHxQxL = jnp.einsum("bhqd,bhld->bhql", q_BxHxQxK, k_BxHxQxK) / jnp.sqrt(head_dim).astype(x_BxQxD.dtype)
+        mask_QxL = jnp.arange(k_BxHxLxDh.shape[2])[None, :] <= query_pos[:, None]
+        scale = jnp.sqrt(head_dim).astype(x_BxQxD.dtype)
+        logits_BxHxQxL = jnp.einsum("bhqd,bhld->bhql", q_BxHxQxDh, k_BxHxLxDh) / scale
         weights = jax.nn.softmax(jnp.where(mask_QxL, logits_BxHxQxL, NEG_INF), axis=-1)
         weights = nn.Dropout(self.dropout)(weights, deterministic=deterministic)
-        out_BxQxHxK = jnp.einsum("bhql,bhld->bqhd", weights, v_BxHxQxK)
-        return nn.DenseGeneral(d_model, axis=(-2, -1), name="out")(out_BxQxHxK), cache
+        out_BxQxHxDh = jnp.einsum("bhql,bhld->bqhd", weights, v_BxHxLxDh)
+        return nn.DenseGeneral(d_model, axis=(-2, -1), name="out")(out_BxQxHxDh), cache
 
 
 class Block(nn.Module):
@@ -131,9 +70,7 @@ class PlanningTransformer(nn.Module):
 
     num_actions: int
     max_len: int  # longest token sequence (the horizon T)
-    state_dim: int = 32
-    encoder_hidden: int = 64
-    encoder: str = "mlp"  # "mlp" for feature vectors, "conv" for uint8 images
+    encoder: EncoderConfig = EncoderConfig()
     d_model: int = 128
     num_layers: int = 8
     num_heads: int = 8
@@ -142,14 +79,20 @@ class PlanningTransformer(nn.Module):
 
     def setup(self):
         if self.d_model % self.num_heads:
-            raise ValueError(f"model.d_model={self.d_model} must be divisible by model.num_heads={self.num_heads}")
-        self.state_encoder = make_encoder(self.encoder, self.encoder_hidden, self.state_dim)
+            raise ValueError(
+                f"config.model.plate.d_model={self.d_model} must be divisible by num_heads={self.num_heads}"
+            )
+        self.state_encoder = make_encoder(self.encoder)
         self.token_proj = nn.Dense(self.d_model)
         self.pos_embed = self.param("pos_embed", nn.initializers.normal(0.02), (self.max_len, self.d_model))
         self.blocks = [Block(self.num_heads, self.mlp_dim, self.dropout) for _ in range(self.num_layers)]
         self.final_norm = nn.LayerNorm()
         self.state_head = nn.Dense(self.state_dim)
         self.action_head = nn.Dense(self.num_actions)
+
+    @property
+    def state_dim(self) -> int:
+        return self.encoder.state_dim
 
     def __call__(self, obs_BxNxO: jax.Array, actions_BxT: jax.Array, *, deterministic: bool = True):
         """Teacher-forced pass: states s_1..s_{T+1} = f(o_t, o_g), predicted next states [B, T, S], logits [B, T, V]."""

@@ -1,0 +1,59 @@
+"""evaluate(config, workdir): every planner on the test split -> WORKDIR/results.json, results.md and figures/.
+
+One module per table, as big_vision's evaluators: feature_worlds (Table I: planning from video features) and
+reaching (Table II: the simulated UR5 in closed loop). This module loads the data once, restores the trained planner,
+trains (or resumes) the DDN baseline with the same loop, and hands them to the table of the config's data source.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import ml_collections
+
+from plate_jax.checkpointing import Checkpoints
+from plate_jax.data import Datasets, load_datasets
+from plate_jax.evaluation import feature_worlds, reaching
+from plate_jax.models import Trained, make_model
+from plate_jax.training import TrainState, create_train_state, train_and_evaluate
+from plate_jax.workdir import check_model
+
+
+def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint: str | int = "best") -> dict:
+    """Table I or II for the run in workdir at `checkpoint` ('best', 'latest' or a step): results.json's content."""
+    workdir = Path(workdir)
+    check_model(config, workdir)  # before the data load, which can take a minute
+    data = load_datasets(config.data)
+    print(data.report)
+    model = make_model(config, data.train.num_actions)
+    state = restore(config, model, data, workdir, checkpoint)
+    plate = Trained(model, {"params": state.params}, int(state.step))
+    ddn = trained_ddn(config, workdir / "ddn", data) if config.eval.ddn else None
+    if config.data.source == "ur5":
+        return reaching.run(config, workdir, data, plate, ddn)
+    return feature_worlds.run(config, workdir, data, plate, ddn, checkpoint)
+
+
+def restore(config, model, data: Datasets, workdir: Path, checkpoint: str | int) -> TrainState:
+    """The train state of `checkpoint` ('best', 'latest' or a step) in workdir."""
+    check_model(config, workdir)
+    target = create_train_state(config, model, data.train.obs_shape, data.train.obs.dtype, jax.random.key(0))
+    checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
+    try:
+        return checkpoints.restore(checkpoint, target)
+    finally:
+        checkpoints.close()
+
+
+def trained_ddn(config: ml_collections.ConfigDict, workdir: Path, data: Datasets) -> Trained:
+    """The DDN baseline's best checkpoint on the same data, trained (or resumed) by train_and_evaluate into workdir."""
+    ddn_config = ml_collections.ConfigDict(config.to_dict())
+    ddn_config.model.kind = "ddn"
+    ddn_config.eval.ddn = False
+    if not (workdir / "train_results.json").exists():
+        print(f"training the DDN baseline into {workdir}")
+        train_and_evaluate(ddn_config, workdir, data)
+    model = make_model(ddn_config, data.train.num_actions)
+    state = restore(ddn_config, model, data, workdir, "best")
+    return Trained(model, {"params": state.params}, int(state.step))

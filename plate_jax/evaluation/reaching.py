@@ -1,0 +1,73 @@
+"""Table II: success in closed loop on the simulated UR5 evaluation episodes, under training and held-out
+appearances, for PlaTe (open loop and replanning after each step), DDN, retrieval, random, all-None and the expert."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import ml_collections
+import numpy as np
+
+from plate_jax import metrics
+from plate_jax.data import Datasets, ur5
+from plate_jax.envs import closed_loop, reacher
+from plate_jax.models import Trained
+from plate_jax.reports import figures, tables
+
+
+def run(config: ml_collections.ConfigDict, workdir: Path, data: Datasets, plate: Trained, ddn: Trained | None) -> dict:
+    """Table II for PlaTe and DDN (or None): results.json's content, written with results.md and the figures."""
+    e, horizon, train = config.eval, config.data.horizon, data.train
+    env, setup = reacher.ReacherConfig(**config.data.reacher), ur5.UR5Config(**config.data.ur5)
+    k = max(e.beam_sizes)
+    planners = {
+        "PlaTe, greedy": (closed_loop.BeamPlanner(plate.model, 1), plate.variables, False),
+        f"PlaTe, beam {k}": (closed_loop.BeamPlanner(plate.model, k), plate.variables, False),
+        f"PlaTe, beam {k}, replanning after each step": (
+            closed_loop.BeamPlanner(plate.model, k),
+            plate.variables,
+            True,
+        ),
+    }
+    if ddn is not None:
+        planners[f"DDN, beam {k}"] = (closed_loop.BeamPlanner(ddn.model, k), ddn.variables, False)
+        planners[f"DDN, beam {k}, replanning after each step"] = (closed_loop.BeamPlanner(ddn.model, k),
+                                                                   ddn.variables, True)  # fmt: skip
+    planners["Retrieval (RB)"] = (closed_loop.RetrievalPlanner(), (train.obs[:, [0, -1]], train.actions), False)
+    planners["Random"] = (closed_loop.RandomPlanner(), jax.random.key(config.seed), False)
+    planners["All None"] = (closed_loop.NonePlanner(), None, False)
+
+    run_key = jax.random.fold_in(jax.random.key(config.seed), 7)  # the same images and noise for every planner
+    indices = metrics.resample_indices(setup.num_test_episodes, num_resamples=e.num_resamples, seed=config.seed)
+    exact_random = f"Random, expected over all {len(reacher.ACTIONS)}^T plans (no execution noise)"
+    rows = {name: {"method": name} for name in [*planners, exact_random, "Expert (true state)"]}
+    shown = {}
+    for appearance_set in ("training", "held_out"):
+        episodes, appearances = ur5.evaluation_setup(setup, env, horizon, held_out=appearance_set == "held_out")
+        outcomes = {
+            name: closed_loop.run(
+                env, planner, p, episodes, appearances, run_key, horizon=horizon, size=setup.image_size, replan=replan
+            )
+            for name, (planner, p, replan) in planners.items()
+        }
+        outcomes[exact_random] = (None, None, closed_loop.random_success(env, episodes, horizon=horizon))
+        outcomes["Expert (true state)"] = closed_loop.expert(env, episodes, run_key, horizon=horizon)
+        for name, (_, _, success) in outcomes.items():
+            success = np.asarray(success, np.float64)
+            rows[name][appearance_set] = float(success.mean())
+            resampled = np.array([success[i].mean() for i in indices])
+            rows[name][f"{appearance_set}_interval"] = metrics.interval(resampled, e.level)
+        shown[appearance_set] = (episodes, appearances, outcomes[f"PlaTe, beam {k}"][1])
+    results = {
+        "checkpoint": {"step": plate.step, "ddn_best_step": None if ddn is None else ddn.step},
+        "horizon": horizon,
+        "episodes": setup.num_test_episodes,
+        "success_radius": env.success_radius,
+        "level": e.level,
+        "methods": list(rows.values()),
+    }
+    tables.write(workdir, results, tables.table_ii(results))
+    episodes, appearances, positions = shown["training"]
+    figures.write_reaching(workdir, episodes, appearances, positions, setup.image_size, e.num_examples)
+    return results

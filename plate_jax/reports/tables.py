@@ -1,0 +1,84 @@
+"""Markdown tables of the results files: train_results.json (training_table), Table I and Table II (results.json)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from plate_jax import metrics
+
+LABELS = {"sr": "SR %", "accuracy": "accuracy %", "miou": "mIoU % (per sample)"}
+
+
+def training_table(results: dict, horizon: int) -> str:
+    """Greedy validation and test metrics of the best checkpoint (train_results.json), as train.py prints them."""
+    lines = [
+        f"greedy planning, best checkpoint (step {results['best_step']}, selected on validation SR):",
+        "| split | T | SR % | accuracy % | mIoU % (per sample) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for split in ("val", "test"):
+        sr, acc, miou = (100 * results[split][key] for key in ("sr", "accuracy", "miou"))
+        lines.append(f"| {split} | {horizon} | {sr:.2f} | {acc:.2f} | {miou:.2f} |")
+    return "\n".join(lines)
+
+
+def write(workdir: Path, results: dict, table: str) -> None:
+    """WORKDIR/results.json and results.md, and the table printed."""
+    (workdir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    (workdir / "results.md").write_text(table)
+    print(table)
+
+
+def table_ii(results: dict) -> str:
+    """Table II (closed-loop reaching) of evaluation.reaching's results.json."""
+    level = round(100 * results["level"])
+    lines = [
+        f"Closed loop, {results['episodes']} episodes, success: the fingertip ends within "
+        f"{100 * results['success_radius']:.0f} cm of the block. Each cell: success % [{level}% bootstrap interval].",
+        "",
+        "| method | T | success %, training appearances | success %, held-out appearances |",
+        "| --- | --- | --- | --- |",
+    ]
+    for row in results["methods"]:
+        cells = [_cell(row, key) for key in ("training", "held_out")]
+        lines.append(f"| {row['method']} | {results['horizon']} | {cells[0]} | {cells[1]} |")
+    return "\n".join(lines) + "\n"
+
+
+def _cell(row: dict, key: str, signed: bool = False) -> str:
+    low, high = row[f"{key}_interval"]
+    fmt = "{:+.2f}" if signed else "{:.2f}"
+    return f"{fmt.format(100 * row[key])} [{fmt.format(100 * low)}, {fmt.format(100 * high)}]"
+
+
+def _sweep(validation_sr: dict) -> str:
+    weights = ", ".join(f"{w}: {100 * sr:.2f}" for w, sr in validation_sr["prior_weight"])
+    bounds = ", ".join(f"{d}: {100 * sr:.2f}" for d, sr in validation_sr["max_discrepancy"])
+    return f"plain {100 * validation_sr['none']:.2f}; by prior weight {weights}; by discrepancy bound {bounds}"
+
+
+def table_i(results: dict) -> str:
+    """Table I (planning on feature worlds) of evaluation.feature_worlds's results.json, with the paired differences."""
+    t, batch, level = results["horizon"], results["miou_batch_size"], round(100 * results["level"])
+    chosen = results["chosen_on_validation"]
+    head = [*LABELS.values(), f"mIoU % (per batch of {batch})"]
+    lines = [
+        f"Test split: {results['test_windows']} windows of {results['test_videos']} videos, checkpoint step "
+        f"{results['checkpoint']['step']}. Each cell: value [{level}% bootstrap interval; resampling test videos, and",
+        "batches for the per-batch mIoU].",
+        f"Chosen on validation SR at beam {chosen['beam_size']}: prior weight {chosen['prior_weight']}, "
+        f"discrepancy bound {chosen['max_discrepancy']} nats. Validation SR % at beam {chosen['beam_size']}: "
+        f"{_sweep(results['validation_sr'])}.",
+        "",
+        "| method | T | " + " | ".join(head) + " |",
+        "| --- | --- | " + " | ".join("---" for _ in head) + " |",
+    ]
+    for row in results["methods"]:
+        lines.append(f"| {row['method']} | {t} | " + " | ".join(_cell(row, key) for key in metrics.METRICS) + " |")
+    lines += ["", "Paired differences (percentage points):", "", "| method | minus | " + " | ".join(head) + " |",
+              "| --- | --- | " + " | ".join("---" for _ in head) + " |"]  # fmt: skip
+    for row in results["comparisons"]:
+        cells = " | ".join(_cell(row, key, signed=True) for key in metrics.METRICS)
+        lines.append(f"| {row['method']} | {row['baseline']} | {cells} |")
+    return "\n".join(lines) + "\n"
