@@ -14,6 +14,18 @@ GAIN = (0.6, 1.4)  # per-channel gain range
 OFFSET = 40.0  # per-channel offset range, +-, in 0-255 units
 
 
+def augment_features(obs_BxNxO: jax.Array, key: jax.Array, *, noise: float, dropout: float) -> jax.Array:
+    """Feature windows: Gaussian noise of `noise` times each observation's own standard deviation (so it is
+    scale-free), then each feature dropped with probability `dropout` (the rest scaled by 1 / (1 - dropout))."""
+    noise_key, dropout_key = jax.random.split(key)
+    x = obs_BxNxO.astype(jnp.float32)
+    if noise:
+        x = x + noise * x.std(-1, keepdims=True) * jax.random.normal(noise_key, x.shape)
+    if dropout:
+        x = jnp.where(jax.random.bernoulli(dropout_key, 1 - dropout, x.shape), x / (1 - dropout), 0.0)
+    return x
+
+
 def augment_windows(obs_BxNxYxXxC: jax.Array, key: jax.Array, *, shift: int, colour: bool) -> jax.Array:
     """float32 windows: each translated by up to `shift` pixels (edge padded) and, with `colour`, its channels
     permuted, scaled by a gain in GAIN and offset by up to OFFSET, clipped to [0, 255]."""

@@ -25,6 +25,8 @@ def base_config() -> ml_collections.ConfigDict:
     c.data.vocabulary = "merged"  # merged: 105 shared step names (paper); task_specific: 133 classes (official code)
     c.data.horizon = 3  # T, the number of actions to plan
     c.data.delta = 2.0  # seconds of features averaged into one observation
+    c.data.jitter = 0  # training windows: views with the observations shifted by +-1 .. +-jitter seconds; training
+    #                    draws each observation from one of them (or the unshifted window) at random
     c.data.split = "random"  # random (paper: 70/30 per task) | official (videos_val.csv) | file
     c.data.split_seed = 0  # the random split's and the validation carve-out's seed
     c.data.test_fraction = 0.3  # random split: share of each task's videos in test
@@ -44,6 +46,7 @@ def base_config() -> ml_collections.ConfigDict:
     c.model.plate.num_heads = 8  # attention heads
     c.model.plate.mlp_dim = 512  # hidden width of each block's MLP
     c.model.plate.dropout = 0.1  # attention and residual dropout
+    c.model.plate.state_noise = 0.0  # training: Gaussian noise of this std on the states s_2.. fed to the transformer
     c.model.ddn = ml_collections.ConfigDict()  # DDN's fields (models.ddn)
     c.model.ddn.hidden = 256  # hidden width of the policy and dynamics MLPs (two hidden layers each)
 
@@ -51,11 +54,17 @@ def base_config() -> ml_collections.ConfigDict:
     c.loss.state_weight = 1.0  # weight of sum_t ||s_hat_{t+1} - s_{t+1}||_2
     c.loss.action_weight = 1.0  # weight of sum_t CE(logits_t, a_t)
     c.loss.state_target_gradient = True  # the gradient also flows into the state target f(o_{t+1}, o_g)
+    c.loss.label_smoothing = 0.0  # the action loss against targets smoothed by this much
 
     c.train = ml_collections.ConfigDict()
     c.train.num_epochs = 200  # paper
     c.train.batch_size = 64  # global batch, split over devices
-    c.train.learning_rate = 1e-4  # Adam, constant (paper)
+    c.train.num_seeds = 1  # S independent seeds (config.seed, +1, ...) trained in one vmapped step
+    c.train.learning_rate = 1e-4  # the peak learning rate (paper: 1e-4, constant)
+    c.train.optimizer = "adam"  # adam (paper) | adamw: decoupled weight decay on the kernels
+    c.train.weight_decay = 0.0  # adamw: the decay
+    c.train.schedule = "constant"  # constant (paper) | cosine: linear warm-up, then cosine decay to 0
+    c.train.warmup_epochs = 0  # cosine: epochs of linear warm-up
     c.train.num_devices = 0  # data-parallel devices: 0 = all devices of all processes; N = the first N (one process)
     c.train.eval_every = 10  # validate (and offer the best checkpoint) every this many epochs
     c.train.log_every = 50  # log training metrics every this many steps
@@ -63,6 +72,8 @@ def base_config() -> ml_collections.ConfigDict:
     c.train.eval_batch_size = 1024  # planning batch for validation and test
     c.train.augment_shift = 0  # images: shift each training window by up to this many pixels (0: off)
     c.train.augment_colour = False  # images: permute, scale and offset each training window's colour channels
+    c.train.feature_noise = 0.0  # features: Gaussian noise, times each observation's standard deviation
+    c.train.feature_dropout = 0.0  # features: each input feature dropped with this probability
 
     c.distributed = ml_collections.ConfigDict()  # several processes (plate_jax.distributed); empty: the environment's
     c.distributed.coordinator_address = ""  # host:port of process 0 (else JAX_COORDINATOR_ADDRESS, SLURM, Open MPI)
@@ -74,6 +85,16 @@ def base_config() -> ml_collections.ConfigDict:
     c.eval.prior_weights = (0.25, 0.5, 1.0, 2.0)  # transition-prior weights tried; the best on validation SR is used
     c.eval.max_discrepancies = (0.5, 1.0, 2.0, 4.0)  # discrepancy bounds (nats) tried; likewise chosen on validation
     c.eval.ddn = True  # train (or resume) the DDN baseline with the same loop into WORKDIR/ddn and evaluate it
+    c.eval.readouts = True  # the ridge and MLP read-outs of the actions from (o_1, o_g) (plate_jax.readouts)
+    c.eval.ridge_alphas = (1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0, 3.0, 10.0)  # penalty / N, chosen on validation SR
+    c.eval.mlp = ml_collections.ConfigDict()  # the MLP read-out (readouts.fit_mlp), early-stopped on validation SR
+    c.eval.mlp.hidden = 512
+    c.eval.mlp.dropout = 0.5
+    c.eval.mlp.learning_rate = 1e-3
+    c.eval.mlp.weight_decay = 1e-2
+    c.eval.mlp.batch_size = 64
+    c.eval.mlp.max_epochs = 100
+    c.eval.mlp.patience = 10
     c.eval.miou_batch_size = 256  # batch of the per-batch mIoU (PlaTe's table; the number depends on it)
     c.eval.num_resamples = 1000  # bootstrap resamples of test videos (windows of one video are drawn together)
     c.eval.level = 0.95  # confidence level of the intervals

@@ -68,10 +68,10 @@ def replicate(mesh: Mesh, tree):
     return jax.tree.map(put, tree)
 
 
-def global_batch(mesh: Mesh, local_batch: Batch) -> Batch:
+def global_batch(mesh: Mesh, local_batch: Batch, *, seed_axis: bool = False) -> Batch:
     """The global batch, sharded over the mesh's "data" axis, from this process's rows of it (pipeline.batches with
-    process_index / process_count)."""
-    sharding = NamedSharding(mesh, PartitionSpec("data"))
+    process_index / process_count). With `seed_axis`, arrays are [S, B, ...] and the rows are their second axis."""
+    sharding = NamedSharding(mesh, PartitionSpec(None, "data") if seed_axis else PartitionSpec("data"))
     return {key: jax.make_array_from_process_local_data(sharding, value) for key, value in local_batch.items()}
 
 

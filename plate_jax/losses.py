@@ -21,14 +21,21 @@ def plate_loss(
     state_weight: float = 1.0,
     action_weight: float = 1.0,
     state_target_gradient: bool = True,
+    label_smoothing: float = 0.0,
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
-    """Mean loss over the batch, and per-sample terms [B] (state error, cross-entropy, correct actions)."""
+    """Mean loss over the batch, and per-sample terms [B] (state error, cross-entropy, correct actions). With
+    label_smoothing, the action loss is the cross-entropy against targets smoothed by it (optax.smooth_labels); the
+    reported cross_entropy stays the plain one."""
     target_BxTxS = states_BxNxS[:, 1:]
     if not state_target_gradient:
         target_BxTxS = jax.lax.stop_gradient(target_BxTxS)
     state_error_B = _l2(next_BxTxS - target_BxTxS).sum(1)
     ce_B = optax.softmax_cross_entropy_with_integer_labels(logits_BxTxV, actions_BxT).sum(1)
-    loss_B = state_weight * state_error_B + action_weight * ce_B
+    action_loss_B = ce_B
+    if label_smoothing:
+        targets_BxTxV = optax.smooth_labels(jax.nn.one_hot(actions_BxT, logits_BxTxV.shape[-1]), label_smoothing)
+        action_loss_B = optax.softmax_cross_entropy(logits_BxTxV, targets_BxTxV).sum(1)
+    loss_B = state_weight * state_error_B + action_weight * action_loss_B
     # A constant predictor (the batch mean of the targets) is the bar a collapsed or useless state head would meet.
     constant_error_B = _l2(target_BxTxS - target_BxTxS.mean(0, keepdims=True)).sum(1)
     terms = {

@@ -4,20 +4,25 @@ SR: a plan counts only if every step is right. Accuracy: micro, over all N*T ste
 each plan's predicted and true actions, averaged (the headline; PDPP's "MIoU2"). mIoU per batch: one set IoU of all
 actions in each batch of consecutive samples (PlaTe's table; it grows as the batch shrinks, so its batch size is
 part of the number).
+
+Plans of several seeds, [S, N, T], give each sample's metric averaged over the seeds: their mean is the seeds' mean
+of SR (or accuracy, mIoU), and the bootstrap resamples samples as for one planner.
 """
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
 METRICS = ("sr", "accuracy", "miou", "miou_batch")
 
 
 def _check(pred_NxT, gt_NxT) -> tuple[np.ndarray, np.ndarray]:
-    pred_NxT, gt_NxT = np.asarray(pred_NxT), np.asarray(gt_NxT)
-    if pred_NxT.shape != gt_NxT.shape or pred_NxT.ndim != 2:
-        raise ValueError(f"predicted plans {pred_NxT.shape} and true plans {gt_NxT.shape} must both be [N, T]")
-    return pred_NxT, gt_NxT
+    """Predicted plans as [S, N, T] (S = 1 for one planner) and true plans [N, T]."""
+    pred, gt_NxT = np.asarray(pred_NxT), np.asarray(gt_NxT)
+    if pred.shape[-2:] != gt_NxT.shape or gt_NxT.ndim != 2 or pred.ndim not in (2, 3):
+        raise ValueError(f"predicted plans {pred.shape} must be [N, T] or [S, N, T], true plans {gt_NxT.shape} [N, T]")
+    return pred.reshape(-1, *gt_NxT.shape), gt_NxT
 
 
 def _set_iou(pred_NxT: np.ndarray, gt_NxT: np.ndarray, group_N: np.ndarray, num_groups: int) -> np.ndarray:
@@ -31,23 +36,26 @@ def _set_iou(pred_NxT: np.ndarray, gt_NxT: np.ndarray, group_N: np.ndarray, num_
 
 
 def per_sample(pred_NxT, gt_NxT) -> dict[str, np.ndarray]:
-    """success, step accuracy and set IoU of every sample: [N] each; their means are SR, accuracy and mIoU."""
-    pred_NxT, gt_NxT = _check(pred_NxT, gt_NxT)
-    correct_NxT = pred_NxT == gt_NxT
-    n = len(pred_NxT)
+    """success, step accuracy and set IoU of every sample: [N] each (averaged over seeds); their means are SR,
+    accuracy and mIoU."""
+    pred_SxNxT, gt_NxT = _check(pred_NxT, gt_NxT)
+    correct_SxNxT = pred_SxNxT == gt_NxT
+    n = len(gt_NxT)
     return {
-        "sr": correct_NxT.all(1).astype(np.float64),
-        "accuracy": correct_NxT.mean(1),
-        "miou": _set_iou(pred_NxT, gt_NxT, np.arange(n), n),
+        "sr": correct_SxNxT.all(-1).mean(0),
+        "accuracy": correct_SxNxT.mean((0, 2)),
+        "miou": np.mean([_set_iou(pred, gt_NxT, np.arange(n), n) for pred in pred_SxNxT], 0),
     }
 
 
-def _batch_ious(pred_NxT: np.ndarray, gt_NxT: np.ndarray, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
-    """The set IoU of each batch of `batch_size` consecutive samples (the last may be smaller), and the batch sizes."""
+def _batch_ious(pred_SxNxT: np.ndarray, gt_NxT: np.ndarray, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The set IoU of each batch of `batch_size` consecutive samples (the last may be smaller; averaged over seeds),
+    and the batch sizes."""
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-    batch_N = np.arange(len(pred_NxT)) // batch_size
-    return _set_iou(pred_NxT, gt_NxT, batch_N, int(batch_N[-1]) + 1), np.bincount(batch_N)
+    batch_N = np.arange(len(gt_NxT)) // batch_size
+    ious = [_set_iou(pred, gt_NxT, batch_N, int(batch_N[-1]) + 1) for pred in pred_SxNxT]
+    return np.mean(ious, 0), np.bincount(batch_N)
 
 
 def miou_per_batch(pred_NxT, gt_NxT, batch_size: int) -> float:
@@ -85,14 +93,34 @@ def bootstrap(
     """Every metric of `compute` on each resample: [R] per metric; pass the same `indices` and seed to every
     planner for paired differences. Per-batch mIoU is a mean over batches whose value depends on which samples share
     one, so its unit of resampling is the batch: R draws of whole batches (seeded), not of samples."""
-    pred_NxT, gt_NxT = _check(pred_NxT, gt_NxT)
-    values = per_sample(pred_NxT, gt_NxT)
+    pred_SxNxT, gt_NxT = _check(pred_NxT, gt_NxT)
+    values = per_sample(pred_SxNxT, gt_NxT)
     result = {key: np.array([v[idx].mean() for idx in indices]) for key, v in values.items()}
     if batch_size is not None:
-        ious, sizes = _batch_ious(pred_NxT, gt_NxT, batch_size)
+        ious, sizes = _batch_ious(pred_SxNxT, gt_NxT, batch_size)
         draws_RxB = np.random.default_rng(seed).integers(0, len(ious), (len(indices), len(ious)))
         result["miou_batch"] = (ious[draws_RxB] * sizes[draws_RxB]).sum(1) / sizes[draws_RxB].sum(1)
     return result
+
+
+def seed_interval(values, level: float = 0.95) -> tuple[float, float]:
+    """The Student-t interval of the mean of a few independent runs (seeds): mean +- t * sd / sqrt(n)."""
+    values = np.asarray(values, np.float64)
+    n = len(values)
+    if n < 2:
+        raise ValueError(f"an interval across seeds needs at least 2 of them, got {n}")
+    half = _t_quantile((1 + level) / 2, n - 1) * values.std(ddof=1) / np.sqrt(n)
+    return float(values.mean() - half), float(values.mean() + half)
+
+
+def _t_quantile(q: float, df: int) -> float:
+    """The q quantile (q > 0.5) of Student's t with df degrees of freedom, by bisection on its CDF."""
+    cdf = lambda t: 1 - 0.5 * float(jax.scipy.special.betainc(df / 2, 0.5, df / (df + t * t)))  # noqa: E731
+    low, high = 0.0, 1e3
+    for _ in range(100):
+        middle = (low + high) / 2
+        low, high = (middle, high) if cdf(middle) < q else (low, middle)
+    return (low + high) / 2
 
 
 def interval(values_R: np.ndarray, level: float = 0.95) -> tuple[float, float]:

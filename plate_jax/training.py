@@ -1,7 +1,10 @@
 """Training: TrainState, a pure pmap-ready train_step, eval_step, and train_and_evaluate(config, workdir).
 
-Data order is a function of (seed, epoch) and dropout keys of (seed, step), so a run resumed from a checkpoint at an
-epoch boundary ends with exactly the parameters of an uninterrupted run.
+train.num_seeds = S trains S independent seeds in one jitted step: train_step vmapped over a leading seed axis of the
+parameters, the optimiser state, the dropout keys and the batches. Seed s is the run that config.seed + s would give
+alone: its initialisation, dropout keys and data order. Data order is a function of (seed, epoch) and dropout keys of
+(seed, step), so a run resumed from a checkpoint at an epoch boundary ends with exactly the parameters of an
+uninterrupted run.
 """
 
 from __future__ import annotations
@@ -9,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import jax
@@ -22,7 +26,7 @@ from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
 from plate_jax import distributed, metrics, planning
-from plate_jax.augment import augment_windows
+from plate_jax.augment import augment_features, augment_windows
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
 from plate_jax.data.pipeline import Batch, PlanningSet, batches
@@ -43,14 +47,18 @@ class LossWeights:
     state_weight: float = 1.0
     action_weight: float = 1.0
     state_target_gradient: bool = True
+    label_smoothing: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
 class Augmentation:
-    """Image windows only (plate_jax.augment): a shift of up to `shift` pixels, and with `colour` a colour change."""
+    """Training windows (plate_jax.augment). Images: a shift of up to `shift` pixels, and with `colour` a colour
+    change. Features: Gaussian `noise` (relative to each observation's scale) and feature `dropout`."""
 
     shift: int = 0
     colour: bool = False
+    noise: float = 0.0
+    dropout: float = 0.0
 
 
 class TrainState(train_state.TrainState):
@@ -58,21 +66,61 @@ class TrainState(train_state.TrainState):
     augmentation: Augmentation = struct.field(pytree_node=False, default=Augmentation())
 
 
-def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array) -> TrainState:
-    """A fresh train state of `model` (a planner of plate_jax.models) for observations of this shape and dtype."""
+def seed_keys(config: ml_collections.ConfigDict) -> tuple[jax.Array, jax.Array]:
+    """The initialisation and dropout keys of each seed, [S] each: seed s's are those of config.seed + s alone."""
+    if config.train.num_seeds < 1:
+        raise ValueError(f"config.train.num_seeds must be >= 1, got {config.train.num_seeds}")
+    keys = [jax.random.split(jax.random.key(config.seed + s)) for s in range(config.train.num_seeds)]
+    return jnp.stack([k[0] for k in keys]), jnp.stack([k[1] for k in keys])
+
+
+def create_train_states(config, model, obs_shape, obs_dtype, total_steps: int = 1) -> TrainState:
+    """A fresh train state per seed, stacked on a leading seed axis [S, ...] (seed_keys)."""
+    init_keys, _ = seed_keys(config)
+    return jax.vmap(lambda key: create_train_state(config, model, obs_shape, obs_dtype, key, total_steps))(init_keys)
+
+
+def seed_slice(tree, s: int):
+    """Seed s of a tree with a leading seed axis (a train state, its parameters, metric sums)."""
+    return jax.tree.map(lambda x: x[s], tree)
+
+
+def make_optimizer(train: ml_collections.ConfigDict, total_steps: int) -> optax.GradientTransformation:
+    """The optimiser config.train describes. total_steps (of the whole run) shapes a cosine schedule's values, never
+    the optimiser state's structure, so a state to restore into may be built with any."""
+    learning_rate = train.learning_rate
+    if train.schedule == "cosine":
+        warmup = min(train.warmup_epochs * total_steps // max(train.num_epochs, 1), total_steps - 1)
+        learning_rate = optax.warmup_cosine_decay_schedule(0.0, train.learning_rate, warmup, max(total_steps, 1))
+    elif train.schedule != "constant":
+        raise ValueError(f"config.train.schedule must be 'constant' or 'cosine', got {train.schedule!r}")
+    if train.optimizer == "adam":
+        return optax.adam(learning_rate)
+    if train.optimizer == "adamw":  # kernels only: biases and per-feature scales (1-d) are not decayed
+        decayed = lambda params: jax.tree.map(lambda x: x.ndim > 1, params)  # noqa: E731
+        return optax.adamw(learning_rate, weight_decay=train.weight_decay, mask=decayed)
+    raise ValueError(f"config.train.optimizer must be 'adam' or 'adamw', got {train.optimizer!r}")
+
+
+def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array, total_steps: int = 1) -> TrainState:
+    """A fresh train state of `model` (a planner of plate_jax.models) for observations of this shape and dtype;
+    total_steps: of the whole run, for the learning-rate schedule (make_optimizer)."""
     horizon = config.data.horizon
-    augmentation = Augmentation(config.train.augment_shift, config.train.augment_colour)
-    if augmentation != Augmentation() and len(obs_shape) != 3:
+    t = config.train
+    augmentation = Augmentation(t.augment_shift, t.augment_colour, t.feature_noise, t.feature_dropout)
+    if (augmentation.shift or augmentation.colour) and len(obs_shape) != 3:
         raise ValueError(
             "train.augment_shift / train.augment_colour apply to image observations [height, width, channels]; "
             f"these are {obs_shape}"
         )
+    if (augmentation.noise or augmentation.dropout) and len(obs_shape) != 1:
+        raise ValueError(f"train.feature_noise / train.feature_dropout apply to feature vectors; these are {obs_shape}")
     obs = jnp.zeros((1, horizon + 1, *obs_shape), obs_dtype)
     params = model.init(rng, obs, jnp.zeros((1, horizon), jnp.int32))["params"]
     return TrainState.create(
         apply_fn=model.apply,
         params=params,
-        tx=optax.adam(config.train.learning_rate),
+        tx=make_optimizer(config.train, total_steps),
         loss=LossWeights(**config.loss),
         augmentation=augmentation,
     )
@@ -99,8 +147,12 @@ def train_step(
     rng = jax.random.fold_in(rng, state.step)
     if axis_name is not None:
         rng = jax.random.fold_in(rng, jax.lax.axis_index(axis_name))
-    if state.augmentation != Augmentation():
-        obs = augment_windows(batch["obs"], jax.random.fold_in(rng, 1), **dataclasses.asdict(state.augmentation))
+    a = state.augmentation
+    if a.shift or a.colour:
+        obs = augment_windows(batch["obs"], jax.random.fold_in(rng, 1), shift=a.shift, colour=a.colour)
+        batch = {**batch, "obs": obs}
+    if a.noise or a.dropout:
+        obs = augment_features(batch["obs"], jax.random.fold_in(rng, 2), noise=a.noise, dropout=a.dropout)
         batch = {**batch, "obs": obs}
     grad_fn = jax.value_and_grad(lambda p: _loss_terms(state, p, batch, {"dropout": rng}, False), has_aux=True)
     (_, terms), grads = grad_fn(state.params)
@@ -119,8 +171,9 @@ def eval_step(state: TrainState, batch: Batch) -> Metrics:
 
 
 def normalise(sums: dict, horizon: int) -> dict[str, float]:
-    """Per-sample means of summed metrics; correct actions become the teacher-forced step accuracy."""
-    sums = {key: float(value) for key, value in jax.device_get(sums).items()}
+    """Per-sample means of summed metrics (over every seed, when they have a seed axis); correct actions become the
+    teacher-forced step accuracy."""
+    sums = {key: float(np.sum(value)) for key, value in jax.device_get(sums).items()}
     count = sums.pop("count")
     out = {key: value / count for key, value in sums.items()}
     out["teacher_forced_accuracy"] = out.pop("correct_actions") / horizon
@@ -129,6 +182,16 @@ def normalise(sums: dict, horizon: int) -> dict[str, float]:
 
 def _add(total: dict | None, sums: dict) -> dict:
     return sums if total is None else jax.tree.map(jnp.add, total, sums)
+
+
+def validate_seeds(states: TrainState, model, windows: PlanningSet, batch_size: int) -> dict:
+    """validate for each seed of states [S, ...] (host arrays): the seeds' mean of every metric and, with more than
+    one seed, each seed's under "seeds"."""
+    per_seed = [validate(seed_slice(states, s), model, windows, batch_size) for s in range(len(states.step))]
+    result = {key: float(np.mean([r[key] for r in per_seed])) for key in per_seed[0]}
+    if len(per_seed) > 1:
+        result["seeds"] = per_seed
+    return result
 
 
 def validate(state: TrainState, model, windows: PlanningSet, batch_size: int) -> dict[str, float]:
@@ -162,11 +225,33 @@ class _Log:
         with self.path.open("a") as f:
             f.write(json.dumps({"step": step, "split": split, **values}) + "\n")
         for key, value in values.items():
-            self.writer.add_scalar(f"{split}/{key}", value, step)
+            if key == "seeds":  # each seed's metrics, under split/seed_s/
+                for s, seed in enumerate(value):
+                    for name, number in seed.items():
+                        self.writer.add_scalar(f"{split}/seed_{s}/{name}", number, step)
+            else:
+                self.writer.add_scalar(f"{split}/{key}", value, step)
 
     def close(self) -> None:
         if self.enabled:
             self.writer.close()
+
+
+def seed_batches(config: ml_collections.ConfigDict, train: PlanningSet, epoch: int) -> Iterator[Batch]:
+    """This process's rows of each global batch of one epoch, for every seed in its own order: arrays [S, B, ...]."""
+    per_seed = [
+        batches(
+            train,
+            config.train.batch_size,
+            seed=config.seed + s,
+            epoch=epoch,
+            process_index=jax.process_index(),
+            process_count=jax.process_count(),
+        )
+        for s in range(config.train.num_seeds)
+    ]
+    for seeds in zip(*per_seed, strict=True):
+        yield {key: np.stack([batch[key] for batch in seeds]) for key in seeds[0]}
 
 
 def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, data: Datasets | None = None) -> dict:
@@ -192,36 +277,29 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
         raise ValueError(f"train.batch_size={config.train.batch_size} does not split over {mesh.size} devices")
 
     model = make_model(config, data.train.num_actions)
-    init_rng, dropout_rng = jax.random.split(jax.random.key(config.seed))
-    state = create_train_state(config, model, data.train.obs_shape, data.train.obs.dtype, init_rng)
+    _, dropout_keys = seed_keys(config)
+    steps_per_epoch = len(data.train) // config.train.batch_size
+    total_steps = steps_per_epoch * config.train.num_epochs
+    state = create_train_states(config, model, data.train.obs_shape, data.train.obs.dtype, total_steps)
     state = distributed.replicate(mesh, state)
     checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
     if checkpoints.latest_step() is not None:
         state = checkpoints.restore("latest", state)
         if primary:
-            print(f"resumed from step {int(state.step)} in {workdir / 'checkpoints'}")
-    steps_per_epoch = len(data.train) // config.train.batch_size
-    start_epoch = int(state.step) // steps_per_epoch
-    log = _Log(workdir, int(state.step))
-    # One global-batch step: the dropout key depends on the step only, so no result depends on the device count.
-    step_fn = jax.jit(lambda state, batch: train_step(state, batch, dropout_rng), donate_argnums=0)
+            print(f"resumed from step {int(state.step[0])} in {workdir / 'checkpoints'}")
+    start_epoch = int(state.step[0]) // steps_per_epoch
+    log = _Log(workdir, int(state.step[0]))
+    # One global-batch step for every seed: the dropout key depends on the seed and the step only, so no result
+    # depends on the device count.
+    step_fn = jax.jit(jax.vmap(train_step), donate_argnums=0)
 
     horizon, start_time, trained = config.data.horizon, time.perf_counter(), 0
-    total = steps_per_epoch * config.train.num_epochs
-    progress = tqdm(total=total, initial=int(start_epoch * steps_per_epoch), disable=not primary)
+    progress = tqdm(total=total_steps, initial=int(start_epoch * steps_per_epoch), disable=not primary)
     try:
         for epoch in range(start_epoch, config.train.num_epochs):
             epoch_sums, window = None, None
-            epoch_batches = batches(
-                data.train,
-                config.train.batch_size,
-                seed=config.seed,
-                epoch=epoch,
-                process_index=jax.process_index(),
-                process_count=jax.process_count(),
-            )
-            for i, batch in enumerate(epoch_batches):
-                state, sums = step_fn(state, distributed.global_batch(mesh, batch))
+            for i, batch in enumerate(seed_batches(config, data.train, epoch)):
+                state, sums = step_fn(state, distributed.global_batch(mesh, batch, seed_axis=True), dropout_keys)
                 epoch_sums, window = _add(epoch_sums, sums), _add(window, sums)
                 step = epoch * steps_per_epoch + i + 1
                 progress.update()
@@ -232,7 +310,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
                     progress.set_postfix(loss=f"{values['loss']:.3f}")
                     window = None
             step = (epoch + 1) * steps_per_epoch
-            if not np.isfinite(float(epoch_sums["loss"])):
+            if not np.isfinite(np.asarray(epoch_sums["loss"])).all():
                 last = checkpoints.latest_step()
                 raise TrainingDiverged(
                     f"the training loss became non-finite in epoch {epoch + 1} (by step {step}); "
@@ -240,7 +318,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
                 )
             val = None
             if (epoch + 1) % config.train.eval_every == 0 or epoch + 1 == config.train.num_epochs:
-                val = validate(distributed.to_host(state), model, data.val, config.train.eval_batch_size)
+                val = validate_seeds(distributed.to_host(state), model, data.val, config.train.eval_batch_size)
                 log.write(step, "val", val)
             checkpoints.save(step, state, val)
     finally:
@@ -253,8 +331,8 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
     best = distributed.to_host(checkpoints.restore("best", state))
     results = {
         "best_step": checkpoints.best_step(),
-        "val": validate(best, model, data.val, config.train.eval_batch_size),
-        "test": validate(best, model, data.test, config.train.eval_batch_size),
+        "val": validate_seeds(best, model, data.val, config.train.eval_batch_size),
+        "test": validate_seeds(best, model, data.test, config.train.eval_batch_size),
         "num_train_windows": len(data.train),
         "steps_per_epoch": steps_per_epoch,
         "load_seconds": load_seconds,

@@ -6,7 +6,7 @@ import pytest
 from tiny import tiny_config
 
 from plate_jax import training
-from plate_jax.augment import GAIN, OFFSET, augment_windows
+from plate_jax.augment import GAIN, OFFSET, augment_features, augment_windows
 from plate_jax.models import make_model
 
 
@@ -72,3 +72,14 @@ def test_augmenting_feature_vectors_is_refused(tmp_path):
     model = make_model(config, num_actions=10)
     with pytest.raises(ValueError, match=r"apply to image observations \[height, width, channels\]; these are \(16,\)"):
         training.create_train_state(config, model, (16,), np.float32, jax.random.key(0))
+
+
+def test_feature_noise_is_relative_to_each_observation_and_dropout_keeps_the_mean():
+    obs = np.concatenate([np.ones((256, 2, 1000)), 50 * np.ones((256, 2, 1000))], 1)  # two scales
+    obs[:, :, ::2] *= -1  # standard deviation 1 and 50
+    noisy = np.asarray(augment_features(obs, jax.random.key(0), noise=0.5, dropout=0.0))
+    spread = (noisy - obs).std((0, 2))
+    np.testing.assert_allclose(spread, [0.5, 0.5, 25, 25], rtol=0.02)
+    dropped = np.asarray(augment_features(np.abs(obs), jax.random.key(1), noise=0.0, dropout=0.25))
+    assert (dropped == 0).mean() == pytest.approx(0.25, abs=0.01)
+    np.testing.assert_allclose(dropped.mean((0, 2)), np.abs(obs).mean((0, 2)), rtol=0.02)

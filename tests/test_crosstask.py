@@ -222,3 +222,13 @@ def test_split_files_in_both_published_formats(release, tmp_path):
     (tmp_path / "bad.csv").write_text("111,vidA\n111\n")
     with pytest.raises(ReleaseFormatError, match=r"bad.csv:2: expected task,vid"):
         splits.make_split(release, "file", test_file=tmp_path / "bad.csv")
+
+
+def test_jittered_views_shift_every_observation_by_whole_seconds(release):
+    windows = build_windows(release, ["vidA"], horizon=2, jitter=(-1.0, 1.0))
+    mean = lambda rows: features("vidA", 15)[rows].mean(0)  # noqa: E731
+    assert windows.views.shape == (2, 2, 3, 3)
+    # window 0: starts 0.5, 2.5 and the end 6 of step 2, shifted by -1 s and +1 s (clamped at the start)
+    np.testing.assert_allclose(windows.views[0, 0], [mean([0]), mean([0, 1]), mean([4, 5])])
+    np.testing.assert_allclose(windows.views[0, 1], [mean([0, 1]), mean([2, 3]), mean([6, 7])])
+    assert build_windows(release, ["vidA"], horizon=2).views is None

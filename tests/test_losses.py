@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from plate_jax.losses import plate_loss
 
@@ -31,3 +32,15 @@ def test_state_target_gradient_switch():
     assert np.abs(grad_wrt_states(False)).max() == 0
     g = grad_wrt_states(True)
     assert np.abs(g[:, 1:]).min() > 0 and np.abs(g[:, 0]).max() == 0  # s_1 is never a target
+
+
+def test_label_smoothing_changes_the_loss_not_the_reported_cross_entropy():
+    states = jnp.zeros((1, 2, 2))
+    logits = jnp.log(jnp.array([[[0.7, 0.2, 0.1]]]))
+    actions = jnp.array([[0]])
+    plain, terms = plate_loss(states, states[:, 1:], logits, actions, state_weight=0.0)
+    smoothed, smoothed_terms = plate_loss(states, states[:, 1:], logits, actions, state_weight=0.0, label_smoothing=0.3)
+    targets = np.array([0.7 + 0.1, 0.1, 0.1])  # 1 - 0.3, plus 0.3 spread over the 3 actions
+    assert float(plain) == pytest.approx(-np.log(0.7), rel=1e-5)
+    assert float(smoothed) == pytest.approx(-(targets * np.log([0.7, 0.2, 0.1])).sum(), rel=1e-5)
+    assert float(smoothed_terms["cross_entropy"][0]) == pytest.approx(float(terms["cross_entropy"][0]))

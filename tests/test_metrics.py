@@ -25,7 +25,7 @@ def test_per_batch_miou_weights_a_short_last_batch_by_its_size():
 
 
 def test_shape_mismatch_is_a_clear_error():
-    with pytest.raises(ValueError, match=r"must both be \[N, T\]"):
+    with pytest.raises(ValueError, match=r"must be \[N, T\] or \[S, N, T\]"):
         metrics.compute([[1, 2]], [[1, 2, 3]])
 
 
@@ -82,3 +82,19 @@ def test_planner_table_rows_and_paired_differences():
     indices = metrics.resample_indices(6, groups=groups, num_resamples=300, seed=1)
     samples = metrics.bootstrap(plans["half"], gt, indices, batch_size=2, seed=1)
     assert rows[1]["miou_interval"] == metrics.interval(samples["miou"])
+
+
+def test_plans_of_several_seeds_give_the_seeds_mean_of_every_metric():
+    gt = np.array([[0, 1, 2], [1, 1, 0], [2, 0, 1], [0, 0, 0]])
+    seeds = np.stack([gt, np.where(np.arange(4)[:, None] < 2, gt, 3), (gt + 1) % 4])
+    per_seed = [metrics.compute(plans, gt, batch_size=2) for plans in seeds]
+    together = metrics.compute(seeds, gt, batch_size=2)
+    for key in metrics.METRICS:
+        assert together[key] == pytest.approx(np.mean([m[key] for m in per_seed]))
+
+
+def test_seed_interval_is_the_student_t_interval():
+    values = [0.50, 0.55, 0.52, 0.58, 0.49]  # 5 seeds: t(0.975, 4) = 2.7764
+    half = 2.7764 * np.std(values, ddof=1) / np.sqrt(5)
+    low, high = metrics.seed_interval(values, 0.95)
+    assert (low, high) == pytest.approx((np.mean(values) - half, np.mean(values) + half), rel=1e-4)

@@ -75,3 +75,20 @@ def test_planning_set_checks_shapes_and_actions():
     with pytest.raises(ValueError, match=r"actions must lie in \[0, 5\)"):
         pipeline.PlanningSet(**{**vars(data), "actions": data.actions + 5})
     assert len(data.subset(data.task == 1)) == 5 and data.subset(np.array([2])).video.tolist() == [2]
+
+
+def test_jittered_views_are_drawn_per_observation_as_a_function_of_seed_and_epoch():
+    data = planning_set(n=12)
+    views = np.stack([data.obs + 100, data.obs + 200], 1)  # view j adds 100 j: the draw is readable
+    jittered = pipeline.PlanningSet(**{**data.__dict__, "views": views})
+    first = list(pipeline.batches(jittered, 4, seed=3, epoch=1))
+    again = list(pipeline.batches(jittered, 4, seed=3, epoch=1))
+    plain = list(pipeline.batches(data, 4, seed=3, epoch=1))
+    drawn = np.concatenate([(b["obs"] - p["obs"]).mean(-1) for b, p in zip(first, plain, strict=True)])
+    np.testing.assert_allclose(drawn, np.round(drawn / 100) * 100, atol=1e-4)  # each slot: one whole view
+    assert set(np.round(drawn / 100).astype(int).ravel().tolist()) == {0, 1, 2}
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a["obs"], b["obs"])
+    other = np.concatenate([b["obs"] for b in pipeline.batches(jittered, 4, seed=3, epoch=2)])
+    assert not np.array_equal(np.sort(other, 0), np.sort(np.concatenate([b["obs"] for b in first]), 0))
+    assert jittered.subset(np.arange(3)).views.shape == (3, 2, 4, 4)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from plate_jax import planning
-from plate_jax.models import DDN, PlanningTransformer
+from plate_jax.models import DDN, Ensemble, PlanningTransformer
 from plate_jax.planning import beam_search, plan, transition_log_prior
 
 MODEL = PlanningTransformer(num_actions=3, max_len=4, d_model=16, num_layers=2, num_heads=2, mlp_dim=32, dropout=0.0)
@@ -192,3 +192,41 @@ def test_bad_horizons_and_shapes_are_refused_at_trace_time():
         plan(MODEL, init(MODEL), OBS[:, 0], OBS[:, -1], horizon=5)
     with pytest.raises(ValueError, match=r"obs_start \(5, 8\) and obs_goal \(8,\) must both be \[B, \*obs_shape\]"):
         plan(MODEL, init(MODEL), OBS[:, 0], OBS[0, -1], horizon=3)
+
+
+def next_log_probs(params, obs_O, goal_O, prefix):
+    """log p(a | prefix) [V] of the next action, re-running the transformer on the whole prefix (no cache)."""
+    states = MODEL.apply(params, obs_O[None, None], goal_O[None], method=MODEL.encode)
+    prev = jnp.array([[-1, *prefix]])
+    for t in range(len(prefix)):  # the predicted states of the prefix, step by step
+        next_states, _, _ = MODEL.apply(params, states, prev[:, : t + 1], method=MODEL.step)
+        states = jnp.concatenate([states, next_states[:, t : t + 1]], 1)
+    _, logits, _ = MODEL.apply(params, states, prev, method=MODEL.step)
+    return jax.nn.log_softmax(logits[0, len(prefix)])
+
+
+def test_an_ensemble_scores_plans_by_its_members_averaged_log_probabilities():
+    members = [init(MODEL) for _ in range(2)]
+    members[1] = MODEL.init(jax.random.key(7), jnp.zeros((1, 4, 8)), jnp.zeros((1, 3), jnp.int32))
+    stacked = {"params": jax.tree.map(lambda a, b: jnp.stack([a, b]), members[0]["params"], members[1]["params"])}
+    result = plan(Ensemble(MODEL), stacked, OBS[:1, 0], OBS[:1, -1], horizon=3, beam_size=27)
+    expected = {}
+    for actions in itertools.product(range(3), repeat=3):
+        score = 0.0
+        for t in range(3):  # the members' mean log-probabilities, renormalised over the next action
+            mean = jnp.mean(jnp.stack([next_log_probs(p, OBS[0, 0], OBS[0, -1], actions[:t]) for p in members]), 0)
+            score += float(jax.nn.log_softmax(mean)[actions[t]])
+        expected[actions] = score
+    order = sorted(expected, key=lambda a: -expected[a])
+    np.testing.assert_array_equal(result.beams.actions[0], order)
+    np.testing.assert_allclose(result.beams.log_prob[0], [expected[a] for a in order], rtol=1e-4, atol=1e-5)
+    assert result.states.shape == (1, 4, 2 * MODEL.state_dim)  # the members' states side by side
+
+
+def test_an_ensemble_of_one_plans_as_its_member():
+    params = init(MODEL)
+    one = {"params": jax.tree.map(lambda x: x[None], params["params"])}
+    alone = plan(MODEL, params, OBS[:, 0], OBS[:, -1], horizon=3, beam_size=4)
+    ensemble = plan(Ensemble(MODEL), one, OBS[:, 0], OBS[:, -1], horizon=3, beam_size=4)
+    np.testing.assert_array_equal(ensemble.beams.actions, alone.beams.actions)
+    np.testing.assert_allclose(ensemble.beams.score, alone.beams.score, rtol=1e-5)

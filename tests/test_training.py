@@ -120,3 +120,14 @@ def test_sigkill_during_a_save_resumes_from_the_last_complete_checkpoint(tiny_ru
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"resumed from step {complete}" in resumed.stdout
     chex.assert_trees_all_equal(final_params(tmp_path), final_params(tiny_run[0]))
+
+
+def test_seeds_train_in_one_step_as_they_would_alone(tiny_run, cache_dir, tmp_path):
+    """num_seeds = 2: seed 0 is the run of config.seed 0, seed 1 that of config.seed 1, each with its own data order."""
+    results = training.train_and_evaluate(tiny_config(cache_dir, **{"train.num_seeds": 2}), tmp_path / "two")
+    training.train_and_evaluate(tiny_config(cache_dir, **{"seed": 1}), tmp_path / "seed1")
+    both, alone = final_params(tmp_path / "two"), [final_params(tiny_run[0]), final_params(tmp_path / "seed1")]
+    for s in range(2):
+        chex.assert_trees_all_close(training.seed_slice(both, s), training.seed_slice(alone[s], 0), atol=1e-5)
+    assert len(results["test"]["seeds"]) == 2
+    assert results["test"]["sr"] == pytest.approx(np.mean([seed["sr"] for seed in results["test"]["seeds"]]))

@@ -62,8 +62,10 @@ def _differences(actual, expected, where: str):
     if isinstance(expected, dict) and isinstance(actual, dict):
         for key in expected.keys() | actual.keys():
             yield from _differences(actual.get(key), expected.get(key), f"{where}.{key}")
-    elif isinstance(expected, list) and isinstance(actual, list) and len(expected) == len(actual):
-        for i, (a, e) in enumerate(zip(actual, expected, strict=True)):
+    elif isinstance(expected, list) and isinstance(actual, list):
+        if len(actual) != len(expected):
+            yield f"{where}: {len(actual)} entries, recorded {len(expected)}"
+        for i, (a, e) in enumerate(zip(actual, expected, strict=False)):
             yield from _differences(a, e, f"{where}[{i}]")
     elif isinstance(expected, float) and isinstance(actual, int | float):
         if not math.isclose(actual, expected, rel_tol=1e-6, abs_tol=1e-12):

@@ -45,9 +45,7 @@ def load_datasets(data_config) -> Datasets:
             raise ValueError(CROSSTASK_HELP)
         root = Path(data_config.root)
     else:
-        raise ValueError(
-            f"config.data_config.source must be 'crosstask', 'synthetic' or 'ur5', got {data_config.source!r}"
-        )
+        raise ValueError(f"config.data.source must be 'crosstask', 'synthetic' or 'ur5', got {data_config.source!r}")
     release = crosstask.load_release(root, features_dir=features_dir, vocabulary=data_config.vocabulary)
     split = splits.make_split(
         release,
@@ -58,8 +56,15 @@ def load_datasets(data_config) -> Datasets:
         train_file=data_config.train_file or None,
         test_file=data_config.test_file or None,
     )
+    jitter = tuple(float(sign * k) for k in range(1, data_config.jitter + 1) for sign in (-1, 1))
     sets = {
-        part: build_windows(release, getattr(split, part), data_config.horizon, delta=data_config.delta)
+        part: build_windows(
+            release,
+            getattr(split, part),
+            data_config.horizon,
+            delta=data_config.delta,
+            jitter=jitter if part == "train" else (),
+        )
         for part in ("train", "val", "test")
     }
     report = release.report.merged(split.report)

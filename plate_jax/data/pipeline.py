@@ -56,10 +56,13 @@ class PlanningSet:
     task_names: tuple[str, ...]
     video_names: tuple[str, ...]
     report: LoadReport = dataclasses.field(default_factory=LoadReport)
+    views: np.ndarray | None = None  # [N, J, T+1, *obs_shape]: J temporally jittered views (windows.build_windows)
 
     def __post_init__(self):
         n, horizon = self.actions.shape
         expected = {"obs": (n, horizon + 1), "task": (n,), "video": (n,)}
+        if self.views is not None:
+            expected["views"] = (n, self.views.shape[1], horizon + 1)
         for key, shape in expected.items():
             got = getattr(self, key).shape[: len(shape)]
             if got != shape:
@@ -87,7 +90,8 @@ class PlanningSet:
 
     def subset(self, index: np.ndarray) -> PlanningSet:
         """The problems at `index` (an int array or a boolean mask), names and report kept."""
-        return dataclasses.replace(self, **{key: getattr(self, key)[index] for key in BATCH_KEYS})
+        views = None if self.views is None else self.views[index]
+        return dataclasses.replace(self, **{key: getattr(self, key)[index] for key in BATCH_KEYS}, views=views)
 
 
 def epoch_order(num_examples: int, seed: int, epoch: int) -> np.ndarray:
@@ -107,7 +111,9 @@ def batches(
     process_count: int = 1,
 ) -> Iterator[Batch]:
     """Batches of one epoch: of each global batch of `batch_size`, the rows p*B/P .. (p+1)*B/P of process p (all
-    rows for one process), gathered alone. Without `drop_remainder` the last batch may be smaller."""
+    rows for one process), gathered alone. Without `drop_remainder` the last batch may be smaller. A set with
+    jittered views gives each observation of a window from a view drawn at random (the unshifted one included),
+    a function of (seed, epoch) too."""
     if batch_size <= 0:
         raise ValueError(f"batch_size must be positive, got {batch_size}")
     if batch_size % process_count:
@@ -119,8 +125,15 @@ def batches(
     share = batch_size // process_count
     arrays = windows.arrays()
     for begin in range(0, stop, batch_size):
-        index = order[begin : begin + batch_size][process_index * share : (process_index + 1) * share]
-        yield {key: value[index] for key, value in arrays.items()}
+        rows = slice(process_index * share, (process_index + 1) * share)
+        index = order[begin : begin + batch_size][rows]
+        batch = {key: value[index] for key, value in arrays.items()}
+        if windows.views is not None:
+            num_views, slots = windows.views.shape[1] + 1, windows.horizon + 1
+            view_BxN = np.random.default_rng([seed, epoch, begin]).integers(0, num_views, (batch_size, slots))[rows]
+            views_BxJxN = np.concatenate([batch["obs"][:, None], windows.views[index]], 1)
+            batch["obs"] = views_BxJxN[np.arange(len(index))[:, None], view_BxN[: len(index)], np.arange(slots)]
+        yield batch
 
 
 def device_split(batch: Batch, num_devices: int) -> Batch:

@@ -12,12 +12,16 @@ from plate_jax.data.crosstask import Release, Video
 from plate_jax.data.pipeline import LoadReport, PlanningSet
 
 
-def build_windows(release: Release, vids: Iterable[str], horizon: int, *, delta: float = 2.0) -> PlanningSet:
+def build_windows(
+    release: Release, vids: Iterable[str], horizon: int, *, delta: float = 2.0, jitter: tuple[float, ...] = ()
+) -> PlanningSet:
     """Every run of `horizon` consecutive steps of each video, as planning problems.
 
     o_t is the mean of the feature rows whose second's midpoint lies in [start_t - delta/2, start_t + delta/2), and
     o_{T+1} = o_g the same around the end of step T; windows are clamped to the video and hold at least one row.
     Videos with fewer than `horizon` steps, or whose needed rows are not finite, are skipped and counted.
+    jitter: offsets in seconds; each gives a view of every window with every observation's centre shifted by it
+    (PlanningSet.views, for training: pipeline.batches draws each observation from a random view).
     """
     if horizon < 1:
         raise ValueError(f"horizon must be >= 1, got {horizon}")
@@ -25,7 +29,7 @@ def build_windows(release: Release, vids: Iterable[str], horizon: int, *, delta:
         raise ValueError("build_windows needs a release loaded with features (load_release)")
     index = release.video_index()
     report = LoadReport()
-    obs, actions, task, video_ids = [], [], [], []
+    obs, views, actions, task, video_ids = [], [], [], [], []
     for vid in vids:
         if vid not in index:
             raise KeyError(f"video {vid!r} is not in the release loaded from {release.root}")
@@ -34,18 +38,24 @@ def build_windows(release: Release, vids: Iterable[str], horizon: int, *, delta:
         if num_windows < 1:
             report.skip(f"video with fewer than T={horizon} steps", vid)
             continue
-        starts_AxO, ends_AxO = _step_observations(video, delta)
-        if not (np.isfinite(starts_AxO).all() and np.isfinite(ends_AxO).all()):
+        observations = [_step_observations(video, delta, shift) for shift in (0.0, *jitter)]
+        if not all(np.isfinite(starts).all() and np.isfinite(ends).all() for starts, ends in observations):
             report.skip("video with non-finite features", vid)
             continue
         steps_WxT = np.arange(num_windows)[:, None] + np.arange(horizon)
-        obs.append(np.concatenate([starts_AxO[steps_WxT], ends_AxO[steps_WxT[:, -1:]]], 1).astype(np.float32))
+        windows = [np.concatenate([starts[steps_WxT], ends[steps_WxT[:, -1:]]], 1) for starts, ends in observations]
+        obs.append(windows[0].astype(np.float32))
+        if jitter:
+            views.append(np.stack(windows[1:], 1).astype(np.float32))
         actions.append(np.asarray(video.actions, np.int32)[steps_WxT])
         task += [video.task] * num_windows
         video_ids += [index[vid]] * num_windows
     dim = release.feature_dim
     planning_set = PlanningSet(
         obs=np.concatenate(obs) if obs else np.zeros((0, horizon + 1, dim), np.float32),
+        views=(np.concatenate(views) if views else np.zeros((0, len(jitter), horizon + 1, dim), np.float32))
+        if jitter
+        else None,
         actions=np.concatenate(actions) if actions else np.zeros((0, horizon), np.int32),
         task=np.asarray(task, np.int32),
         video=np.asarray(video_ids, np.int32),
@@ -66,12 +76,13 @@ def window_rows(center: float, delta: float, num_seconds: int) -> tuple[int, int
     return lo, min(max(hi, lo + 1), num_seconds)
 
 
-def _step_observations(video: Video, delta: float) -> tuple[np.ndarray, np.ndarray]:
-    """Mean features around each step's start and around each step's end: two [A, O] arrays."""
+def _step_observations(video: Video, delta: float, shift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Mean features around each step's start and around each step's end (the centres moved by `shift` seconds):
+    two [A, O] arrays."""
     features = np.load(video.features, mmap_mode="r", allow_pickle=False)
     n = video.num_seconds
 
     def around(centers: np.ndarray) -> np.ndarray:
         return np.stack([features[slice(*window_rows(c, delta, n))].mean(0, dtype=np.float64) for c in centers])
 
-    return around(video.starts), around(video.ends)
+    return around(video.starts + shift), around(video.ends + shift)

@@ -49,6 +49,17 @@ class RetrievalPlanner:
 
 
 @dataclasses.dataclass(frozen=True)
+class ReadoutPlanner:
+    """A read-out of the T actions from (o_1, o_g) (readouts.Readout, its params), open loop only: it reads out
+    the plan of its trained horizon."""
+
+    def __call__(self, readout, images_BxYxXx3, goals_BxYxXx3, horizon: int) -> jax.Array:
+        if horizon != readout.horizon:
+            raise ValueError(f"a read-out plans its trained horizon {readout.horizon}, not {horizon} (no replanning)")
+        return readout.scores(images_BxYxXx3, goals_BxYxXx3).argmax(-1)
+
+
+@dataclasses.dataclass(frozen=True)
 class RandomPlanner:
     """Uniform over the 7 actions; params: a PRNG key."""
 

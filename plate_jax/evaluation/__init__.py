@@ -9,14 +9,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import jax
 import ml_collections
 
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
 from plate_jax.evaluation import feature_worlds, reaching
 from plate_jax.models import Trained, make_model
-from plate_jax.training import TrainState, create_train_state, train_and_evaluate
+from plate_jax.training import TrainState, create_train_states, seed_slice, train_and_evaluate
 from plate_jax.workdir import check_model
 
 
@@ -28,7 +27,7 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
     print(data.report)
     model = make_model(config, data.train.num_actions)
     state = restore(config, model, data, workdir, checkpoint)
-    plate = Trained(model, {"params": state.params}, int(state.step))
+    plate = trained(model, state)
     ddn = trained_ddn(config, workdir / "ddn", data) if config.eval.ddn else None
     if config.data.source == "ur5":
         return reaching.run(config, workdir, data, plate, ddn)
@@ -36,9 +35,9 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
 
 
 def restore(config, model, data: Datasets, workdir: Path, checkpoint: str | int) -> TrainState:
-    """The train state of `checkpoint` ('best', 'latest' or a step) in workdir."""
+    """The train states [S, ...] of `checkpoint` ('best', 'latest' or a step) in workdir."""
     check_model(config, workdir)
-    target = create_train_state(config, model, data.train.obs_shape, data.train.obs.dtype, jax.random.key(0))
+    target = create_train_states(config, model, data.train.obs_shape, data.train.obs.dtype)
     checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
     try:
         return checkpoints.restore(checkpoint, target)
@@ -56,4 +55,10 @@ def trained_ddn(config: ml_collections.ConfigDict, workdir: Path, data: Datasets
         train_and_evaluate(ddn_config, workdir, data)
     model = make_model(ddn_config, data.train.num_actions)
     state = restore(ddn_config, model, data, workdir, "best")
-    return Trained(model, {"params": state.params}, int(state.step))
+    return trained(model, state)
+
+
+def trained(model, states: TrainState) -> Trained:
+    """The planner, each seed's variables and the step of restored train states [S, ...]."""
+    seeds = [{"params": seed_slice(states.params, s)} for s in range(len(states.step))]
+    return Trained(model, seeds, int(states.step[0]))

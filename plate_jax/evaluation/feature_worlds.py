@@ -17,7 +17,10 @@ import numpy as np
 from plate_jax import baselines, metrics, planning
 from plate_jax.data import Datasets
 from plate_jax.models import Trained
+from plate_jax.readouts import fit_mlp, fit_ridge
 from plate_jax.reports import figures, tables
+
+RIDGE, MLP = "Ridge read-out of (o_1, o_g)", "MLP read-out of (o_1, o_g)"
 
 
 def run(
@@ -29,18 +32,25 @@ def run(
     checkpoint: str | int,
 ) -> dict:
     """Table I for PlaTe's `checkpoint` and DDN (or None): results.json's content, written with results.md and the
-    figures."""
+    figures. With several seeds, a PlaTe or DDN row is the seeds' mean, and the seeds' ensemble has rows of its own."""
     e, (train, val, test) = config.eval, (data.train, data.val, data.test)
-    model, params, _ = plate
+    num_seeds = len(plate.seeds)
 
-    def run_planner(m, p, windows, **options) -> np.ndarray:
-        return planning.plan_set(m, p, windows, batch_size=config.train.eval_batch_size, **options)
+    def run_planner(planner: Trained, windows, **options) -> np.ndarray:
+        """Plans [N, T] of one seed, [S, N, T] of several."""
+        plans = [planning.plan_set(planner.model, variables, windows, batch_size=config.train.eval_batch_size,
+                                   **options) for variables in planner.seeds]  # fmt: skip
+        return plans[0] if len(plans) == 1 else np.stack(plans)
+
+    def run_ensemble(windows, **options) -> np.ndarray:
+        model, variables = plate.ensemble
+        return planning.plan_set(model, variables, windows, batch_size=config.train.eval_batch_size, **options)
 
     prior = jnp.asarray(planning.transition_log_prior(train.actions, train.num_actions))
     k = max(e.beam_sizes)
 
     def val_sr(**options) -> float:
-        return metrics.compute(run_planner(model, params, val, beam_size=k, **options), val.actions)["sr"]
+        return metrics.compute(run_planner(plate, val, beam_size=k, **options), val.actions)["sr"]
 
     sweep = {
         "none": val_sr(),
@@ -55,10 +65,10 @@ def run(
     plans, headline = {}, f"PlaTe, beam {k}, discrepancy <= {bound}"
     for size in sorted(e.beam_sizes):
         name = "PlaTe, greedy" if size == 1 else f"PlaTe, beam {size}"
-        plans[name] = run_planner(model, params, test, beam_size=size)
-        plans[f"{name} + prior"] = run_planner(model, params, test, beam_size=size, **with_prior)
-    plans[headline] = run_planner(model, params, test, beam_size=k, max_discrepancy=bound)
-    plans[f"{headline} + prior"] = run_planner(model, params, test, beam_size=k, max_discrepancy=bound, **with_prior)
+        plans[name] = run_planner(plate, test, beam_size=size)
+        plans[f"{name} + prior"] = run_planner(plate, test, beam_size=size, **with_prior)
+    plans[headline] = run_planner(plate, test, beam_size=k, max_discrepancy=bound)
+    plans[f"{headline} + prior"] = run_planner(plate, test, beam_size=k, max_discrepancy=bound, **with_prior)
     comparisons = [
         (headline, "PlaTe, greedy"),
         (f"PlaTe, beam {k}", "PlaTe, greedy"),
@@ -66,10 +76,31 @@ def run(
         (f"PlaTe, beam {k} + prior", f"PlaTe, beam {k}"),
         (f"PlaTe, beam {k} + prior", "PlaTe, greedy"),
     ]
+    if num_seeds > 1:
+        ensemble = f"PlaTe, ensemble of {num_seeds}"
+        plans[f"{ensemble}, greedy"] = run_ensemble(test, beam_size=1)
+        plans[f"{ensemble}, beam {k}"] = run_ensemble(test, beam_size=k)
+        plans[f"{ensemble}, beam {k} + prior"] = run_ensemble(test, beam_size=k, **with_prior)
+        comparisons += [
+            (f"{ensemble}, greedy", "PlaTe, greedy"),
+            (f"{ensemble}, beam {k} + prior", f"PlaTe, beam {k} + prior"),
+            (f"{ensemble}, beam {k}", f"{ensemble}, greedy"),
+        ]
     if ddn is not None:
-        plans["DDN, greedy"] = run_planner(ddn.model, ddn.variables, test, beam_size=1)
-        plans[f"DDN, beam {k}"] = run_planner(ddn.model, ddn.variables, test, beam_size=k)
+        plans["DDN, greedy"] = run_planner(ddn, test, beam_size=1)
+        plans[f"DDN, beam {k}"] = run_planner(ddn, test, beam_size=k)
         comparisons += [(headline, f"DDN, beam {k}"), ("PlaTe, greedy", "DDN, greedy")]
+    readouts = {}
+    if e.readouts:
+        ridge, alpha, ridge_val = fit_ridge(train, val, e.ridge_alphas)
+        mlp, mlp_val = fit_mlp(train, val, **e.mlp, seed=config.seed)
+        plans[RIDGE] = ridge.plans(test)
+        plans[MLP] = mlp.plans(test)
+        readouts = {
+            "ridge": {"alpha": alpha, "validation_sr": [[a, sr] for a, sr in ridge_val.items()]},
+            "mlp": {"epochs": len(mlp_val), "best_epoch": int(np.argmax(mlp_val)) + 1, "validation_sr": mlp_val},
+        }
+        comparisons += [(headline, RIDGE), (headline, MLP)]
     plans["Retrieval (RB)"] = baselines.retrieval_plans(train, test)
     plans["Most frequent T-gram"] = baselines.most_frequent_plans(train, test)
     plans["Most frequent T-gram of the true task (oracle)"] = baselines.most_frequent_plans(train, test, by_task=True)
@@ -87,7 +118,7 @@ def run(
     )
     for row in methods:
         if row["method"].startswith("PlaTe"):
-            row["differs_from_greedy"] = float(np.mean((plans[row["method"]] != plans["PlaTe, greedy"]).any(1)))
+            row["differs_from_greedy"] = float(np.mean((plans[row["method"]] != plans["PlaTe, greedy"]).any(-1)))
     results = {
         "checkpoint": {"which": checkpoint, "step": plate.step, "ddn_best_step": None if ddn is None else ddn.step},
         "horizon": test.horizon,
@@ -103,6 +134,27 @@ def run(
         "methods": methods,
         "comparisons": differences,
     }
+    if readouts:
+        results["readouts"] = readouts
+    if num_seeds > 1:
+        results["seeds"] = seed_rows(plans, test.actions, config.seed, e.level)
     tables.write(workdir, results, tables.table_i(results))
-    figures.write_all(workdir, test, plans[headline], headline, e.num_examples)
+    shown = plans[headline] if num_seeds == 1 else plans[headline][0]
+    figures.write_all(workdir, test, shown, headline, e.num_examples)
     return results
+
+
+def seed_rows(plans: dict[str, np.ndarray], gt_NxT: np.ndarray, first_seed: int, level: float) -> dict:
+    """For each planner with a seed axis [S, N, T]: every seed's metrics, and their mean with a Student-t interval
+    across the seeds (the seeds' spread, beside the table's bootstrap over test videos)."""
+    out = {}
+    for name, plans_SxNxT in plans.items():
+        if np.ndim(plans_SxNxT) != 3:
+            continue
+        per_seed = [metrics.compute(seed_plans, gt_NxT) for seed_plans in plans_SxNxT]
+        summary = {
+            key: {"mean": float(np.mean(values)), "interval": metrics.seed_interval(values, level)}
+            for key, values in ((key, [m[key] for m in per_seed]) for key in per_seed[0])
+        }
+        out[name] = {"per_seed": [{"seed": first_seed + s, **m} for s, m in enumerate(per_seed)], **summary}
+    return out

@@ -13,30 +13,36 @@ from plate_jax import metrics
 from plate_jax.data import Datasets, ur5
 from plate_jax.envs import closed_loop, reacher
 from plate_jax.models import Trained
+from plate_jax.readouts import fit_mlp, fit_ridge
 from plate_jax.reports import figures, tables
 
 
 def run(config: ml_collections.ConfigDict, workdir: Path, data: Datasets, plate: Trained, ddn: Trained | None) -> dict:
-    """Table II for PlaTe and DDN (or None): results.json's content, written with results.md and the figures."""
+    """Table II for PlaTe and DDN (or None): results.json's content, written with results.md and the figures. With
+    several seeds, a PlaTe or DDN row is the seeds' mean success on each episode."""
     e, horizon, train = config.eval, config.data.horizon, data.train
     env, setup = reacher.ReacherConfig(**config.data.reacher), ur5.UR5Config(**config.data.ur5)
     k = max(e.beam_sizes)
+
+    def beam(trained: Trained, size: int, replan: bool = False) -> list[tuple]:
+        return [(closed_loop.BeamPlanner(trained.model, size), variables, replan) for variables in trained.seeds]
+
     planners = {
-        "PlaTe, greedy": (closed_loop.BeamPlanner(plate.model, 1), plate.variables, False),
-        f"PlaTe, beam {k}": (closed_loop.BeamPlanner(plate.model, k), plate.variables, False),
-        f"PlaTe, beam {k}, replanning after each step": (
-            closed_loop.BeamPlanner(plate.model, k),
-            plate.variables,
-            True,
-        ),
+        "PlaTe, greedy": beam(plate, 1),
+        f"PlaTe, beam {k}": beam(plate, k),
+        f"PlaTe, beam {k}, replanning after each step": beam(plate, k, replan=True),
     }
     if ddn is not None:
-        planners[f"DDN, beam {k}"] = (closed_loop.BeamPlanner(ddn.model, k), ddn.variables, False)
-        planners[f"DDN, beam {k}, replanning after each step"] = (closed_loop.BeamPlanner(ddn.model, k),
-                                                                   ddn.variables, True)  # fmt: skip
-    planners["Retrieval (RB)"] = (closed_loop.RetrievalPlanner(), (train.obs[:, [0, -1]], train.actions), False)
-    planners["Random"] = (closed_loop.RandomPlanner(), jax.random.key(config.seed), False)
-    planners["All None"] = (closed_loop.NonePlanner(), None, False)
+        planners[f"DDN, beam {k}"] = beam(ddn, k)
+        planners[f"DDN, beam {k}, replanning after each step"] = beam(ddn, k, replan=True)
+    if e.readouts:
+        ridge, _, _ = fit_ridge(train, data.val, e.ridge_alphas)
+        mlp, _ = fit_mlp(train, data.val, **e.mlp, seed=config.seed)
+        planners["Ridge read-out of (o_1, o_g), 16x16 pixels"] = [(closed_loop.ReadoutPlanner(), ridge, False)]
+        planners["MLP read-out of (o_1, o_g), 16x16 pixels"] = [(closed_loop.ReadoutPlanner(), mlp, False)]
+    planners["Retrieval (RB)"] = [(closed_loop.RetrievalPlanner(), (train.obs[:, [0, -1]], train.actions), False)]
+    planners["Random"] = [(closed_loop.RandomPlanner(), jax.random.key(config.seed), False)]
+    planners["All None"] = [(closed_loop.NonePlanner(), None, False)]
 
     run_key = jax.random.fold_in(jax.random.key(config.seed), 7)  # the same images and noise for every planner
     indices = metrics.resample_indices(setup.num_test_episodes, num_resamples=e.num_resamples, seed=config.seed)
@@ -46,19 +52,23 @@ def run(config: ml_collections.ConfigDict, workdir: Path, data: Datasets, plate:
     for appearance_set in ("training", "held_out"):
         episodes, appearances = ur5.evaluation_setup(setup, env, horizon, held_out=appearance_set == "held_out")
         outcomes = {
-            name: closed_loop.run(
-                env, planner, p, episodes, appearances, run_key, horizon=horizon, size=setup.image_size, replan=replan
-            )
-            for name, (planner, p, replan) in planners.items()
-        }
-        outcomes[exact_random] = (None, None, closed_loop.random_success(env, episodes, horizon=horizon))
-        outcomes["Expert (true state)"] = closed_loop.expert(env, episodes, run_key, horizon=horizon)
-        for name, (_, _, success) in outcomes.items():
-            success = np.asarray(success, np.float64)
+            name: [
+                closed_loop.run(
+                    env, planner, p, episodes, appearances, run_key, horizon=horizon, size=setup.image_size,
+                    replan=replan,
+                )
+                for planner, p, replan in seeds
+            ]
+            for name, seeds in planners.items()
+        }  # fmt: skip
+        outcomes[exact_random] = [(None, None, closed_loop.random_success(env, episodes, horizon=horizon))]
+        outcomes["Expert (true state)"] = [closed_loop.expert(env, episodes, run_key, horizon=horizon)]
+        for name, seeds in outcomes.items():
+            success = np.mean([np.asarray(outcome[2], np.float64) for outcome in seeds], 0)
             rows[name][appearance_set] = float(success.mean())
             resampled = np.array([success[i].mean() for i in indices])
             rows[name][f"{appearance_set}_interval"] = metrics.interval(resampled, e.level)
-        shown[appearance_set] = (episodes, appearances, outcomes[f"PlaTe, beam {k}"][1])
+        shown[appearance_set] = (episodes, appearances, outcomes[f"PlaTe, beam {k}"][0][1])
     results = {
         "checkpoint": {"step": plate.step, "ddn_best_step": None if ddn is None else ddn.step},
         "horizon": horizon,

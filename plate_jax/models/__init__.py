@@ -4,21 +4,31 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import ml_collections
 
 from plate_jax.models.ddn import DDN
 from plate_jax.models.encoders import EncoderConfig
+from plate_jax.models.ensemble import Ensemble
 from plate_jax.models.plate import PlanningTransformer
 
+__all__ = ["DDN", "EncoderConfig", "Ensemble", "PlanningTransformer", "Trained", "make_model"]
 KINDS = ("plate", "ddn")
 
 
 class Trained(NamedTuple):
-    """A trained planner: the module, its variables ({"params": ...}) and the checkpoint step they come from."""
+    """A trained planner: the module, the variables of each seed ({"params": ...}) and the checkpoint step."""
 
     model: PlanningTransformer | DDN
-    variables: dict
+    seeds: list[dict]
     step: int
+
+    @property
+    def ensemble(self) -> tuple[Ensemble, dict]:
+        """The seeds as one planner, and its variables (the seeds' parameters stacked)."""
+        stacked = jax.tree.map(lambda *x: jnp.stack(x), *(variables["params"] for variables in self.seeds))
+        return Ensemble(self.model), {"params": stacked}
 
 
 def make_model(config: ml_collections.ConfigDict, num_actions: int) -> PlanningTransformer | DDN:

@@ -76,6 +76,7 @@ class PlanningTransformer(nn.Module):
     num_heads: int = 8
     mlp_dim: int = 512
     dropout: float = 0.1
+    state_noise: float = 0.0  # training: Gaussian noise of this std on the states s_2.. fed to the transformer
 
     def setup(self):
         if self.d_model % self.num_heads:
@@ -99,7 +100,11 @@ class PlanningTransformer(nn.Module):
         states_BxNxS = self.encode(obs_BxNxO, obs_BxNxO[:, -1])
         bos_Bx1 = jnp.full_like(actions_BxT[:, :1], -1)
         prev_BxT = jnp.concatenate([bos_Bx1, actions_BxT[:, :-1]], 1)
-        next_BxTxS, logits_BxTxV, _ = self.step(states_BxNxS[:, :-1], prev_BxT, deterministic=deterministic)
+        inputs_BxTxS = states_BxNxS[:, :-1]
+        if self.state_noise and not deterministic:  # s_2.. are predicted when planning, never exact: s_1 is exact
+            noise_BxTxS = jax.random.normal(self.make_rng("dropout"), inputs_BxTxS.shape).at[:, 0].set(0.0)
+            inputs_BxTxS = inputs_BxTxS + self.state_noise * noise_BxTxS
+        next_BxTxS, logits_BxTxV, _ = self.step(inputs_BxTxS, prev_BxT, deterministic=deterministic)
         return states_BxNxS, next_BxTxS, logits_BxTxV
 
     def encode(self, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:

@@ -81,4 +81,17 @@ def table_i(results: dict) -> str:
     for row in results["comparisons"]:
         cells = " | ".join(_cell(row, key, signed=True) for key in metrics.METRICS)
         lines.append(f"| {row['method']} | {row['baseline']} | {cells} |")
+    if "readouts" in results:
+        ridge, mlp = results["readouts"]["ridge"], results["readouts"]["mlp"]
+        lines += ["", f"Read-outs, chosen on validation SR: ridge penalty alpha = {ridge['alpha']} (lambda = alpha N); "
+                  f"MLP stopped at epoch {mlp['best_epoch']} of {mlp['epochs']}."]  # fmt: skip
+    if "seeds" in results:
+        lines += ["", f"Each seed's test SR %, and the seeds' mean [{level}% Student-t interval across seeds]:", ""]
+        seeds = [entry["seed"] for entry in next(iter(results["seeds"].values()))["per_seed"]]
+        lines += ["| method | " + " | ".join(f"seed {s}" for s in seeds) + " | mean |",
+                  "| --- | " + " | ".join("---" for _ in seeds) + " | --- |"]  # fmt: skip
+        for name, entry in results["seeds"].items():
+            low, high = entry["sr"]["interval"]
+            cells = " | ".join(f"{100 * m['sr']:.2f}" for m in entry["per_seed"])
+            lines.append(f"| {name} | {cells} | {100 * entry['sr']['mean']:.2f} [{100 * low:.2f}, {100 * high:.2f}] |")
     return "\n".join(lines) + "\n"

@@ -1,0 +1,99 @@
+"""Seeds as an axis: the cost of training S seeds in one vmapped step (train.num_seeds), against one seed.
+
+    python -m benchmarks.seeds_throughput [--seeds 1 2 5] [--rounds 3] [--repeats 10] [--epochs 10]
+
+Two measurements, on configs/synthetic_t3.py's model and optimiser:
+- the jitted train step alone (train_step vmapped over the seed axis, the state donated) on random 3200-d windows,
+  batch 64 per seed, T = 3: seconds per step for each S, in interleaved rounds (so the VM's drift hits every S
+  alike), with each round's ratio to S = 1;
+- whole training runs on the built-in world (train_and_evaluate for `epochs` epochs, validation and checkpoints
+  included, into a temporary workdir), for S = 1 and the largest S: wall time and its ratio.
+Writes benchmarks/results/seeds_throughput.{json,md}.
+"""
+
+import argparse
+import tempfile
+import time
+
+import jax
+import numpy as np
+
+from benchmarks.common import header, load_config, machine, time_calls, write_results
+from benchmarks.train_throughput import CONFIGS, FEATURE_DIM
+from plate_jax.models import make_model
+from plate_jax.training import create_train_states, seed_keys, train_and_evaluate, train_step
+
+BATCH = 64
+
+
+def step_seconds(num_seeds: int, repeats: int) -> float:
+    config = load_config(CONFIGS / "synthetic_t3.py")
+    config.train.num_seeds = num_seeds
+    model = make_model(config, config.data.world.num_actions)
+    states = create_train_states(config, model, (FEATURE_DIM,), np.float32, total_steps=10_000)
+    _, keys = seed_keys(config)
+    rng = np.random.default_rng(0)
+    batch = jax.device_put({
+        "obs": rng.standard_normal((num_seeds, BATCH, 4, FEATURE_DIM), np.float32),
+        "actions": rng.integers(0, model.num_actions, (num_seeds, BATCH, 3), dtype=np.int32),
+    })  # fmt: skip
+    step = jax.jit(jax.vmap(train_step), donate_argnums=0)
+    box = [states]
+
+    def call():
+        box[0], sums = step(box[0], batch, keys)
+        jax.block_until_ready(sums)
+
+    return time_calls(call, repeats)["median_seconds"]
+
+
+def run_seconds(num_seeds: int, epochs: int) -> float:
+    config = load_config(CONFIGS / "synthetic_t3.py")
+    config.train.update(num_seeds=num_seeds, num_epochs=epochs, eval_every=max(epochs // 2, 1))
+    with tempfile.TemporaryDirectory() as workdir:
+        train_and_evaluate(config, workdir)  # loads (or first generates) the world: not timed
+        start = time.perf_counter()
+        train_and_evaluate(config, f"{workdir}/timed")
+        return time.perf_counter() - start
+
+
+def to_markdown(result: dict) -> str:
+    seeds, rounds = result["seeds"], result["rounds"]
+    lines = [
+        *header("Seeds as an axis: S seeds in one vmapped train step", result),
+        f"Paper model (configs/synthetic_t3.py), batch {BATCH} per seed, T = 3, random 3200-d windows; "
+        f"{len(rounds)} interleaved rounds.",
+        "",
+        "| seeds S | s per step, median of rounds (min-max) | per round | time over S = 1, per round |",
+        "| --- | --- | --- | --- |",
+    ]
+    for s in seeds:
+        times = [r[str(s)] for r in rounds]
+        ratios = " / ".join(f"{r[str(s)] / r['1']:.2f}x" for r in rounds)
+        lines.append(f"| {s} | {np.median(times):.3f} ({min(times):.3f}-{max(times):.3f}) | "
+                     + " / ".join(f"{t:.3f}" for t in times) + f" | {ratios} |")  # fmt: skip
+    runs = result["runs"]
+    lines += ["", f"Whole training runs on the built-in world ({result['epochs']} epochs, validation and checkpoints "
+              "included):", "", "| seeds S | wall time | over S = 1 |", "| --- | --- | --- |"]  # fmt: skip
+    for s, seconds in runs.items():
+        lines.append(f"| {s} | {seconds:.0f} s | {seconds / runs['1']:.2f}x |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 5])
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--epochs", type=int, default=10)
+    args = parser.parse_args()
+    seeds = sorted(set([1, *args.seeds]))
+    rounds = [{str(s): step_seconds(s, args.repeats) for s in seeds} for _ in range(args.rounds)]
+    runs = {str(s): run_seconds(s, args.epochs) for s in (1, seeds[-1])}
+    result = {"machine": machine(), "device": str(jax.devices()[0].device_kind), "repeats": args.repeats,
+              "seeds": seeds, "rounds": rounds, "epochs": args.epochs, "runs": runs}  # fmt: skip
+    write_results("seeds_throughput", result, to_markdown(result))
+
+
+if __name__ == "__main__":
+    main()
