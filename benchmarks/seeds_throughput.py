@@ -21,7 +21,8 @@ import numpy as np
 from benchmarks.common import header, load_config, machine, time_calls, write_results
 from benchmarks.train_throughput import CONFIGS, FEATURE_DIM
 from plate_jax.models import make_model
-from plate_jax.training import create_train_states, seed_keys, train_and_evaluate, train_step
+from plate_jax.steps import create_train_states, seed_keys, seeds_step
+from plate_jax.training import train_and_evaluate
 
 BATCH = 64
 
@@ -33,11 +34,12 @@ def step_seconds(num_seeds: int, repeats: int) -> float:
     states = create_train_states(config, model, (FEATURE_DIM,), np.float32, total_steps=10_000)
     _, keys = seed_keys(config)
     rng = np.random.default_rng(0)
+    seed_axis = (num_seeds,) if num_seeds > 1 else ()
     batch = jax.device_put({
-        "obs": rng.standard_normal((num_seeds, BATCH, 4, FEATURE_DIM), np.float32),
-        "actions": rng.integers(0, model.num_actions, (num_seeds, BATCH, 3), dtype=np.int32),
+        "obs": rng.standard_normal((*seed_axis, BATCH, 4, FEATURE_DIM), np.float32),
+        "actions": rng.integers(0, model.num_actions, (*seed_axis, BATCH, 3), dtype=np.int32),
     })  # fmt: skip
-    step = jax.jit(jax.vmap(train_step), donate_argnums=0)
+    step = jax.jit(seeds_step, donate_argnums=0)
     box = [states]
 
     def call():

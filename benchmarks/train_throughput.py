@@ -31,7 +31,7 @@ from benchmarks.common import (
 from plate_jax.flops import sample_flops
 from plate_jax.models import make_model
 from plate_jax.models.plate import count_params
-from plate_jax.training import create_train_state, train_step
+from plate_jax.steps import create_train_state, train_step
 
 CONFIGS = Path(__file__).parent.parent / "configs"
 FEATURE_DIM = 3200

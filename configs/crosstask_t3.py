@@ -10,5 +10,6 @@ features, SR / accuracy / mIoU (per batch) = 16.00 / 36.17 / 65.91 %.
 from plate_jax.config import crosstask_config
 
 
-def get_config():
-    return crosstask_config(horizon=3)
+def get_config(variant: str = ""):
+    """variant: "" (the README's tables), "recipe" (the candidate recipe) or "paper" (--config FILE.py:VARIANT)."""
+    return crosstask_config(horizon=3, variant=variant)

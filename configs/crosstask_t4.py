@@ -10,5 +10,6 @@ features, SR / accuracy / mIoU (per batch) = 14.00 / 35.29 / 55.36 %.
 from plate_jax.config import crosstask_config
 
 
-def get_config():
-    return crosstask_config(horizon=4)
+def get_config(variant: str = ""):
+    """variant: "" (the README's tables), "recipe" (the candidate recipe) or "paper" (--config FILE.py:VARIANT)."""
+    return crosstask_config(horizon=4, variant=variant)

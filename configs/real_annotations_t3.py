@@ -12,5 +12,6 @@ beam 10 + prior 17.8 %; DDN (beam 10) 9.4 %, retrieval 0.6 %, random 0.0 %.
 from plate_jax.config import real_annotations_config
 
 
-def get_config():
-    return real_annotations_config(horizon=3)
+def get_config(variant: str = ""):
+    """variant: "" (the README's tables), "recipe" (the candidate recipe) or "paper" (--config FILE.py:VARIANT)."""
+    return real_annotations_config(horizon=3, variant=variant)

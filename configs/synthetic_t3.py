@@ -11,5 +11,6 @@ Greedy accuracy 47.8 %, per-sample mIoU 58.3 %.
 from plate_jax.config import synthetic_config
 
 
-def get_config():
-    return synthetic_config(horizon=3)
+def get_config(variant: str = ""):
+    """variant: "" (the README's tables), "recipe" (the candidate recipe) or "paper" (--config FILE.py:VARIANT)."""
+    return synthetic_config(horizon=3, variant=variant)

@@ -24,7 +24,8 @@ from plate_jax.data.splits import make_split
 from plate_jax.data.windows import build_windows
 from plate_jax.models import DDN, PlanningTransformer, make_model
 from plate_jax.planning import Beams, Plan, beam_search, plan, transition_log_prior
-from plate_jax.training import TrainState, train_and_evaluate, train_step
+from plate_jax.steps import TrainState, train_step
+from plate_jax.training import train_and_evaluate
 
 __all__ = [
     "DDN",

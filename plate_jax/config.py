@@ -102,34 +102,60 @@ def base_config() -> ml_collections.ConfigDict:
     return c
 
 
-def crosstask_config(horizon: int) -> ml_collections.ConfigDict:
-    """The paper's settings on a CrossTask download (configs/crosstask_t*.py; needs --config.data.root)."""
+VARIANTS = ("", "recipe", "paper")  # configs/FILE.py:VARIANT
+
+
+def recipe(c: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
+    """The candidate training recipe for feature worlds, being chosen on validation SR over several generated worlds
+    (experiments/recipe.py): decoupled weight decay, a cosine schedule after a short warm-up, label smoothing and
+    temporal jitter of the training windows."""
+    c.train.optimizer = "adamw"
+    c.train.weight_decay = 0.5
+    c.train.schedule = "cosine"
+    c.train.warmup_epochs = 5
+    c.loss.label_smoothing = 0.1
+    c.data.jitter = 1
+    return c
+
+
+def _variant(c: ml_collections.ConfigDict, variant: str, *, num_epochs: int) -> ml_collections.ConfigDict:
+    """Variant "": Adam at 1e-3, constant, for `num_epochs` (the README's tables); "recipe": the same with recipe();
+    "paper": the paper's settings (Adam, 1e-4, constant, 200 epochs: base_config's training fields as they are)."""
+    if variant not in VARIANTS:
+        raise ValueError(f"config variant must be one of {VARIANTS} (configs/FILE.py:VARIANT), got {variant!r}")
+    if variant == "paper":
+        return c
+    c.train.num_epochs = num_epochs
+    c.train.learning_rate = 1e-3
+    return recipe(c) if variant == "recipe" else c
+
+
+def crosstask_config(horizon: int, variant: str = "") -> ml_collections.ConfigDict:
+    """A CrossTask download (configs/crosstask_t*.py; needs --config.data.root): the paper's settings (variant ""
+    or "paper"), or the recipe (variant "recipe")."""
     c = base_config()
     c.data.source = "crosstask"
     c.data.horizon = horizon
-    return c
+    return _variant(c, variant or "paper", num_epochs=200)
 
 
-def synthetic_config(horizon: int) -> ml_collections.ConfigDict:
-    """The built-in procedural-video world (configs/synthetic_t*.py)."""
+def synthetic_config(horizon: int, variant: str = "") -> ml_collections.ConfigDict:
+    """The built-in procedural-video world (configs/synthetic_t*.py), in a variant of _variant."""
     c = base_config()
     c.data.source = "synthetic"
     c.data.horizon = horizon
-    c.train.num_epochs = 100  # the paper's 200 epochs at 1e-4 would not fit ~10 minutes on 2 CPU cores
-    c.train.learning_rate = 1e-3
-    return c
+    return _variant(c, variant, num_epochs=100)  # the paper's 200 epochs at 1e-4 would not fit minutes on 2 cores
 
 
-def real_annotations_config(horizon: int) -> ml_collections.ConfigDict:
-    """CrossTask's real annotations in ../shared with generated features (configs/real_annotations_t*.py)."""
+def real_annotations_config(horizon: int, variant: str = "") -> ml_collections.ConfigDict:
+    """CrossTask's real annotations in ../shared with generated features (configs/real_annotations_t*.py), in a
+    variant of _variant."""
     c = base_config()
     c.data.source = "synthetic"
     c.data.annotations = "../shared"
     c.data.horizon = horizon
-    c.train.num_epochs = 40  # about 6,000 steps at batch 64, as many as the synthetic configs take
-    c.train.learning_rate = 1e-3
     c.train.eval_every = 5
-    return c
+    return _variant(c, variant, num_epochs=40)  # about 6,000 steps at batch 64, as many as the synthetic configs take
 
 
 def ur5_config(horizon: int) -> ml_collections.ConfigDict:

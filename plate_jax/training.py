@@ -1,15 +1,13 @@
-"""Training: TrainState, a pure pmap-ready train_step, eval_step, and train_and_evaluate(config, workdir).
+"""Training: train_and_evaluate(config, workdir), the loop around the steps of plate_jax.steps, and validation.
 
-train.num_seeds = S trains S independent seeds in one jitted step: train_step vmapped over a leading seed axis of the
-parameters, the optimiser state, the dropout keys and the batches. Seed s is the run that config.seed + s would give
-alone: its initialisation, dropout keys and data order. Data order is a function of (seed, epoch) and dropout keys of
-(seed, step), so a run resumed from a checkpoint at an epoch boundary ends with exactly the parameters of an
-uninterrupted run.
+train.num_seeds = S trains S independent seeds in one jitted step (steps.seeds_step): seed s is the run that
+config.seed + s would give alone, its initialisation, dropout keys and data order. Data order is a function of
+(seed, epoch) and dropout keys of (seed, step), so a run resumed from a checkpoint at an epoch boundary ends with
+exactly the parameters of an uninterrupted run.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from collections.abc import Iterator
@@ -19,155 +17,21 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 import numpy as np
-import optax
-from flax import struct
-from flax.training import train_state
 from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
 from plate_jax import distributed, metrics, planning
-from plate_jax.augment import augment_features, augment_windows
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
 from plate_jax.data.pipeline import Batch, PlanningSet, batches
-from plate_jax.losses import plate_loss
 from plate_jax.models import make_model
 from plate_jax.reports.tables import training_table
+from plate_jax.steps import TrainState, create_train_states, eval_step, first_step, seed_keys, seeds_step, unstack
 from plate_jax.workdir import record_config
-
-Metrics = dict[str, jax.Array]
 
 
 class TrainingDiverged(RuntimeError):
     """The loss became non-finite; the checkpoints from before it are kept."""
-
-
-@dataclasses.dataclass(frozen=True)
-class LossWeights:
-    state_weight: float = 1.0
-    action_weight: float = 1.0
-    state_target_gradient: bool = True
-    label_smoothing: float = 0.0
-
-
-@dataclasses.dataclass(frozen=True)
-class Augmentation:
-    """Training windows (plate_jax.augment). Images: a shift of up to `shift` pixels, and with `colour` a colour
-    change. Features: Gaussian `noise` (relative to each observation's scale) and feature `dropout`."""
-
-    shift: int = 0
-    colour: bool = False
-    noise: float = 0.0
-    dropout: float = 0.0
-
-
-class TrainState(train_state.TrainState):
-    loss: LossWeights = struct.field(pytree_node=False, default=LossWeights())
-    augmentation: Augmentation = struct.field(pytree_node=False, default=Augmentation())
-
-
-def seed_keys(config: ml_collections.ConfigDict) -> tuple[jax.Array, jax.Array]:
-    """The initialisation and dropout keys of each seed, [S] each: seed s's are those of config.seed + s alone."""
-    if config.train.num_seeds < 1:
-        raise ValueError(f"config.train.num_seeds must be >= 1, got {config.train.num_seeds}")
-    keys = [jax.random.split(jax.random.key(config.seed + s)) for s in range(config.train.num_seeds)]
-    return jnp.stack([k[0] for k in keys]), jnp.stack([k[1] for k in keys])
-
-
-def create_train_states(config, model, obs_shape, obs_dtype, total_steps: int = 1) -> TrainState:
-    """A fresh train state per seed, stacked on a leading seed axis [S, ...] (seed_keys)."""
-    init_keys, _ = seed_keys(config)
-    return jax.vmap(lambda key: create_train_state(config, model, obs_shape, obs_dtype, key, total_steps))(init_keys)
-
-
-def seed_slice(tree, s: int):
-    """Seed s of a tree with a leading seed axis (a train state, its parameters, metric sums)."""
-    return jax.tree.map(lambda x: x[s], tree)
-
-
-def make_optimizer(train: ml_collections.ConfigDict, total_steps: int) -> optax.GradientTransformation:
-    """The optimiser config.train describes. total_steps (of the whole run) shapes a cosine schedule's values, never
-    the optimiser state's structure, so a state to restore into may be built with any."""
-    learning_rate = train.learning_rate
-    if train.schedule == "cosine":
-        warmup = min(train.warmup_epochs * total_steps // max(train.num_epochs, 1), total_steps - 1)
-        learning_rate = optax.warmup_cosine_decay_schedule(0.0, train.learning_rate, warmup, max(total_steps, 1))
-    elif train.schedule != "constant":
-        raise ValueError(f"config.train.schedule must be 'constant' or 'cosine', got {train.schedule!r}")
-    if train.optimizer == "adam":
-        return optax.adam(learning_rate)
-    if train.optimizer == "adamw":  # kernels only: biases and per-feature scales (1-d) are not decayed
-        decayed = lambda params: jax.tree.map(lambda x: x.ndim > 1, params)  # noqa: E731
-        return optax.adamw(learning_rate, weight_decay=train.weight_decay, mask=decayed)
-    raise ValueError(f"config.train.optimizer must be 'adam' or 'adamw', got {train.optimizer!r}")
-
-
-def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array, total_steps: int = 1) -> TrainState:
-    """A fresh train state of `model` (a planner of plate_jax.models) for observations of this shape and dtype;
-    total_steps: of the whole run, for the learning-rate schedule (make_optimizer)."""
-    horizon = config.data.horizon
-    t = config.train
-    augmentation = Augmentation(t.augment_shift, t.augment_colour, t.feature_noise, t.feature_dropout)
-    if (augmentation.shift or augmentation.colour) and len(obs_shape) != 3:
-        raise ValueError(
-            "train.augment_shift / train.augment_colour apply to image observations [height, width, channels]; "
-            f"these are {obs_shape}"
-        )
-    if (augmentation.noise or augmentation.dropout) and len(obs_shape) != 1:
-        raise ValueError(f"train.feature_noise / train.feature_dropout apply to feature vectors; these are {obs_shape}")
-    obs = jnp.zeros((1, horizon + 1, *obs_shape), obs_dtype)
-    params = model.init(rng, obs, jnp.zeros((1, horizon), jnp.int32))["params"]
-    return TrainState.create(
-        apply_fn=model.apply,
-        params=params,
-        tx=make_optimizer(config.train, total_steps),
-        loss=LossWeights(**config.loss),
-        augmentation=augmentation,
-    )
-
-
-def _loss_terms(state: TrainState, params, batch: Batch, rngs, deterministic: bool):
-    states, next_states, logits = state.apply_fn(
-        {"params": params}, batch["obs"], batch["actions"], deterministic=deterministic, rngs=rngs
-    )
-    return plate_loss(states, next_states, logits, batch["actions"], **dataclasses.asdict(state.loss))
-
-
-def _sums(terms: dict[str, jax.Array]) -> Metrics:
-    """Per-sample terms summed over the batch, plus the sample count: normalised on the host."""
-    sums = {key: value.sum() for key, value in terms.items()}
-    sums["count"] = jnp.asarray(terms["loss"].shape[0], jnp.float32)
-    return sums
-
-
-def train_step(
-    state: TrainState, batch: Batch, rng: jax.Array, *, axis_name: str | None = None
-) -> tuple[TrainState, Metrics]:
-    """One Adam step on a batch. With `axis_name`, gradients are averaged and metric sums added across that axis."""
-    rng = jax.random.fold_in(rng, state.step)
-    if axis_name is not None:
-        rng = jax.random.fold_in(rng, jax.lax.axis_index(axis_name))
-    a = state.augmentation
-    if a.shift or a.colour:
-        obs = augment_windows(batch["obs"], jax.random.fold_in(rng, 1), shift=a.shift, colour=a.colour)
-        batch = {**batch, "obs": obs}
-    if a.noise or a.dropout:
-        obs = augment_features(batch["obs"], jax.random.fold_in(rng, 2), noise=a.noise, dropout=a.dropout)
-        batch = {**batch, "obs": obs}
-    grad_fn = jax.value_and_grad(lambda p: _loss_terms(state, p, batch, {"dropout": rng}, False), has_aux=True)
-    (_, terms), grads = grad_fn(state.params)
-    sums = _sums(terms)
-    if axis_name is not None:
-        grads = jax.lax.pmean(grads, axis_name)
-        sums = jax.lax.psum(sums, axis_name)
-    return state.apply_gradients(grads=grads), sums
-
-
-@jax.jit
-def eval_step(state: TrainState, batch: Batch) -> Metrics:
-    """Teacher-forced loss terms without dropout, as sums plus a count."""
-    _, terms = _loss_terms(state, state.params, batch, {}, True)
-    return _sums(terms)
 
 
 def normalise(sums: dict, horizon: int) -> dict[str, float]:
@@ -187,7 +51,7 @@ def _add(total: dict | None, sums: dict) -> dict:
 def validate_seeds(states: TrainState, model, windows: PlanningSet, batch_size: int) -> dict:
     """validate for each seed of states [S, ...] (host arrays): the seeds' mean of every metric and, with more than
     one seed, each seed's under "seeds"."""
-    per_seed = [validate(seed_slice(states, s), model, windows, batch_size) for s in range(len(states.step))]
+    per_seed = [validate(state, model, windows, batch_size) for state in unstack(states)]
     result = {key: float(np.mean([r[key] for r in per_seed])) for key in per_seed[0]}
     if len(per_seed) > 1:
         result["seeds"] = per_seed
@@ -238,7 +102,8 @@ class _Log:
 
 
 def seed_batches(config: ml_collections.ConfigDict, train: PlanningSet, epoch: int) -> Iterator[Batch]:
-    """This process's rows of each global batch of one epoch, for every seed in its own order: arrays [S, B, ...]."""
+    """This process's rows of each global batch of one epoch, for every seed in its own order: arrays [S, B, ...]
+    ([B, ...] for one seed)."""
     per_seed = [
         batches(
             train,
@@ -250,6 +115,9 @@ def seed_batches(config: ml_collections.ConfigDict, train: PlanningSet, epoch: i
         )
         for s in range(config.train.num_seeds)
     ]
+    if len(per_seed) == 1:
+        yield from per_seed[0]
+        return
     for seeds in zip(*per_seed, strict=True):
         yield {key: np.stack([batch[key] for batch in seeds]) for key in seeds[0]}
 
@@ -286,12 +154,12 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
     if checkpoints.latest_step() is not None:
         state = checkpoints.restore("latest", state)
         if primary:
-            print(f"resumed from step {int(state.step[0])} in {workdir / 'checkpoints'}")
-    start_epoch = int(state.step[0]) // steps_per_epoch
-    log = _Log(workdir, int(state.step[0]))
+            print(f"resumed from step {first_step(state)} in {workdir / 'checkpoints'}")
+    start_epoch = first_step(state) // steps_per_epoch
+    log = _Log(workdir, first_step(state))
     # One global-batch step for every seed: the dropout key depends on the seed and the step only, so no result
     # depends on the device count.
-    step_fn = jax.jit(jax.vmap(train_step), donate_argnums=0)
+    step_fn = jax.jit(seeds_step, donate_argnums=0)
 
     horizon, start_time, trained = config.data.horizon, time.perf_counter(), 0
     progress = tqdm(total=total_steps, initial=int(start_epoch * steps_per_epoch), disable=not primary)
@@ -299,7 +167,8 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
         for epoch in range(start_epoch, config.train.num_epochs):
             epoch_sums, window = None, None
             for i, batch in enumerate(seed_batches(config, data.train, epoch)):
-                state, sums = step_fn(state, distributed.global_batch(mesh, batch, seed_axis=True), dropout_keys)
+                batch = distributed.global_batch(mesh, batch, seed_axis=config.train.num_seeds > 1)
+                state, sums = step_fn(state, batch, dropout_keys)
                 epoch_sums, window = _add(epoch_sums, sums), _add(window, sums)
                 step = epoch * steps_per_epoch + i + 1
                 progress.update()

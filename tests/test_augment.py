@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from tiny import tiny_config
 
-from plate_jax import training
+from plate_jax import steps
 from plate_jax.augment import GAIN, OFFSET, augment_features, augment_windows
 from plate_jax.models import make_model
 
@@ -71,7 +71,7 @@ def test_augmenting_feature_vectors_is_refused(tmp_path):
     config = tiny_config(tmp_path, **{"train.augment_shift": 2})
     model = make_model(config, num_actions=10)
     with pytest.raises(ValueError, match=r"apply to image observations \[height, width, channels\]; these are \(16,\)"):
-        training.create_train_state(config, model, (16,), np.float32, jax.random.key(0))
+        steps.create_train_state(config, model, (16,), np.float32, jax.random.key(0))
 
 
 def test_feature_noise_is_relative_to_each_observation_and_dropout_keeps_the_mean():

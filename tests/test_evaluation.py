@@ -79,7 +79,7 @@ def test_a_config_that_does_not_match_the_checkpoint_is_refused(evaluated):
     # a different world has another vocabulary: the action head's shape differs
     other = tiny_config(config.data.cache_dir, **EVAL, **{"data.world.num_actions": 12})
     with pytest.raises(
-        ValueError, match=r"does not fit this model: params/action_head/bias: checkpoint \(1, 10\), model \(1, 12\)"
+        ValueError, match=r"does not fit this model: params/action_head/bias: checkpoint \(10,\), model \(12,\)"
     ):
         evaluation.evaluate(other, workdir)
 

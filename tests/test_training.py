@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from tiny import TINY, final_params, tiny_config
 
-from plate_jax import training
+from plate_jax import steps, training
 from plate_jax.data import load_datasets
 from plate_jax.data.pipeline import batches, device_split
 from plate_jax.models import make_model
@@ -26,11 +26,11 @@ def test_two_devices_match_one_device(cache_dir):
     config = tiny_config(cache_dir, **{"model.plate.dropout": 0.0})
     data = load_datasets(config.data)
     model = make_model(config, data.train.num_actions)
-    state = training.create_train_state(config, model, data.train.obs_shape, np.float32, jax.random.key(0))
+    state = steps.create_train_state(config, model, data.train.obs_shape, np.float32, jax.random.key(0))
     rng = jax.random.key(1)
-    single = jax.jit(training.train_step)
+    single = jax.jit(steps.train_step)
     multi = jax.pmap(
-        lambda s, b, r: training.train_step(s, b, r, axis_name="batch"), axis_name="batch", in_axes=(0, 0, None)
+        lambda s, b, r: steps.train_step(s, b, r, axis_name="batch"), axis_name="batch", in_axes=(0, 0, None)
     )
     one, two = state, jax.tree.map(lambda x: np.stack([np.asarray(x)] * 2), state)
     for batch in list(batches(data.train, 8, seed=0, epoch=0))[:4]:
@@ -75,13 +75,13 @@ def test_a_different_config_is_refused_on_an_existing_workdir(tiny_run, cache_di
 def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(cache_dir, tmp_path, monkeypatch):
     training.train_and_evaluate(tiny_config(cache_dir, **{"train.num_epochs": 2}), tmp_path)
     good = final_params(tmp_path)
-    real_step = training.train_step
+    real_step = training.seeds_step
 
-    def poisoned(state, batch, rng, **kwargs):
-        state, sums = real_step(state, batch, rng, **kwargs)
-        return state, {**sums, "loss": sums["loss"] * np.nan}
+    def poisoned(states, batch, rngs):
+        states, sums = real_step(states, batch, rngs)
+        return states, {**sums, "loss": sums["loss"] * np.nan}
 
-    monkeypatch.setattr(training, "train_step", poisoned)
+    monkeypatch.setattr(training, "seeds_step", poisoned)
     with pytest.raises(training.TrainingDiverged, match=r"non-finite in epoch 3 .* last good checkpoint is step"):
         training.train_and_evaluate(tiny_config(cache_dir), tmp_path)
     chex.assert_trees_all_equal(final_params(tmp_path), good)
@@ -123,11 +123,16 @@ def test_sigkill_during_a_save_resumes_from_the_last_complete_checkpoint(tiny_ru
 
 
 def test_seeds_train_in_one_step_as_they_would_alone(tiny_run, cache_dir, tmp_path):
-    """num_seeds = 2: seed 0 is the run of config.seed 0, seed 1 that of config.seed 1, each with its own data order."""
-    results = training.train_and_evaluate(tiny_config(cache_dir, **{"train.num_seeds": 2}), tmp_path / "two")
+    """num_seeds = 2: seed 0 is the run of config.seed 0, seed 1 that of config.seed 1, each with its own data order;
+    one checkpoint holds both, and a resumed run ends with the same parameters."""
+    two = {"train.num_seeds": 2}
+    results = training.train_and_evaluate(tiny_config(cache_dir, **two), tmp_path / "two")
+    training.train_and_evaluate(tiny_config(cache_dir, **two, **{"train.num_epochs": 2}), tmp_path / "resumed")
+    training.train_and_evaluate(tiny_config(cache_dir, **two), tmp_path / "resumed")
+    chex.assert_trees_all_equal(final_params(tmp_path / "resumed"), final_params(tmp_path / "two"))
     training.train_and_evaluate(tiny_config(cache_dir, **{"seed": 1}), tmp_path / "seed1")
     both, alone = final_params(tmp_path / "two"), [final_params(tiny_run[0]), final_params(tmp_path / "seed1")]
     for s in range(2):
-        chex.assert_trees_all_close(training.seed_slice(both, s), training.seed_slice(alone[s], 0), atol=1e-5)
+        chex.assert_trees_all_close(steps.seed_slice(both, s), alone[s], atol=1e-5)
     assert len(results["test"]["seeds"]) == 2
     assert results["test"]["sr"] == pytest.approx(np.mean([seed["sr"] for seed in results["test"]["seeds"]]))

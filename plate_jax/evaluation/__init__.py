@@ -15,7 +15,8 @@ from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
 from plate_jax.evaluation import feature_worlds, reaching
 from plate_jax.models import Trained, make_model
-from plate_jax.training import TrainState, create_train_states, seed_slice, train_and_evaluate
+from plate_jax.steps import TrainState, create_train_states, first_step, unstack
+from plate_jax.training import train_and_evaluate
 from plate_jax.workdir import check_model
 
 
@@ -35,7 +36,7 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
 
 
 def restore(config, model, data: Datasets, workdir: Path, checkpoint: str | int) -> TrainState:
-    """The train states [S, ...] of `checkpoint` ('best', 'latest' or a step) in workdir."""
+    """The train states ([S, ...] for several seeds) of `checkpoint` ('best', 'latest' or a step) in workdir."""
     check_model(config, workdir)
     target = create_train_states(config, model, data.train.obs_shape, data.train.obs.dtype)
     checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
@@ -59,6 +60,5 @@ def trained_ddn(config: ml_collections.ConfigDict, workdir: Path, data: Datasets
 
 
 def trained(model, states: TrainState) -> Trained:
-    """The planner, each seed's variables and the step of restored train states [S, ...]."""
-    seeds = [{"params": seed_slice(states.params, s)} for s in range(len(states.step))]
-    return Trained(model, seeds, int(states.step[0]))
+    """The planner, each seed's variables and the step of restored train states."""
+    return Trained(model, [{"params": state.params} for state in unstack(states)], first_step(states))

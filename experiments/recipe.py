@@ -1,0 +1,117 @@
+"""The training recipe's ablation: for each world, validation SR and then test SR (greedy, with its bootstrap
+interval over test videos) of the candidate recipe (`configs/<world>.py:recipe`), of the recipe without each of its
+levers, of the settings before it (the configs' default, which the README's tables use), and of the paper's settings
+(`configs/<world>.py:paper`).
+
+    python -m experiments.recipe [--worlds synthetic_t3 real_annotations_t3 ...] [--workdir workdirs/recipe]
+                                 [--variants recipe paper ...]
+
+Worlds are configs/<name>.py, plus generated variants for choosing the recipe on validation across worlds (never on
+test): synthetic_t3/seed1 (another world seed), synthetic_t3/noisy (features.noise 4.5), synthetic_t3/gap (appearance
+gap 5), synthetic_t3/tasks18 (18 tasks). Each row trains into WORKDIR/<world>/<variant> (a finished run is reused,
+an unfinished one resumes), with one seed. Writes experiments/results/recipe.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+from pathlib import Path
+
+from plate_jax import metrics, planning
+from plate_jax.data import load_datasets
+from plate_jax.evaluation import restore, trained
+from plate_jax.models import make_model
+from plate_jax.training import train_and_evaluate
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = Path(__file__).parent / "results"
+WORLDS = {  # name: (config file, overrides)
+    "synthetic_t3": ("synthetic_t3", {}),
+    "synthetic_t4": ("synthetic_t4", {}),
+    "real_annotations_t3": ("real_annotations_t3", {}),
+    "real_annotations_t4": ("real_annotations_t4", {}),
+    "synthetic_t3/seed1": ("synthetic_t3", {"data.world.seed": 1, "data.features.seed": 1}),
+    "synthetic_t3/noisy": ("synthetic_t3", {"data.features.noise": 4.5}),
+    "synthetic_t3/gap": ("synthetic_t3", {"data.features.appearance_gap": 5.0}),
+    "synthetic_t3/tasks18": ("synthetic_t3", {"data.world.num_tasks": 18, "data.world.num_actions": 90}),
+}
+# Each lever of the recipe (plate_jax.config.recipe), and the fields that turn it off.
+LEVERS = {
+    "weight decay": {"train.optimizer": "adam", "train.weight_decay": 0.0},
+    "cosine schedule": {"train.schedule": "constant", "train.warmup_epochs": 0},
+    "temporal jitter": {"data.jitter": 0},
+    "label smoothing": {"loss.label_smoothing": 0.0},
+}
+VARIANTS = {  # name: (config variant, overrides)
+    "recipe": ("recipe", {}),
+    **{f"recipe without {name}": ("recipe", off) for name, off in LEVERS.items()},
+    "before the recipe": ("", {}),
+    "paper": ("paper", {}),
+}
+
+
+def load_config(name: str, variant: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "configs" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.get_config(variant) if variant else module.get_config()
+
+
+def run(world: str, variant: str, workdir: Path) -> dict:
+    """Train (or reuse) one row; its validation SR and test SR with the bootstrap interval over test videos."""
+    config_name, world_overrides = WORLDS[world]
+    config_variant, overrides = VARIANTS[variant]
+    config = load_config(config_name, config_variant)
+    config.update_from_flattened_dict({**world_overrides, **overrides, "train.num_seeds": 1})
+    data = load_datasets(config.data)
+    results_path = workdir / "train_results.json"
+    if not results_path.exists():
+        train_and_evaluate(config, workdir, data)
+    model = make_model(config, data.train.num_actions)
+    best = trained(model, restore(config, model, data, workdir, "best"))
+    test = data.test
+    plans = planning.plan_set(best.model, best.seeds[0], test, batch_size=config.train.eval_batch_size)
+    val = json.loads(results_path.read_text())["val"]
+    (row,), _ = metrics.planner_table({variant: plans}, test.actions, [], groups=test.video, seed=config.seed)
+    return {"world": world, "variant": variant, "val_sr": val["sr"], "test_sr": row["sr"],
+            "test_sr_interval": row["sr_interval"], "best_step": best.step}  # fmt: skip
+
+
+def to_markdown(rows: list[dict]) -> str:
+    lines = [
+        "# The training recipe's ablation",
+        "",
+        "Greedy planning, one seed, the checkpoint with the best validation SR. Test SR: value [95% bootstrap interval "
+        "over test videos]. The recipe is chosen on validation SR, never on test.",
+        "",
+        "| world | variant | validation SR % | test SR % |",
+        "| --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        low, high = r["test_sr_interval"]
+        lines.append(f"| {r['world']} | {r['variant']} | {100 * r['val_sr']:.1f} | "
+                     f"{100 * r['test_sr']:.1f} [{100 * low:.1f}, {100 * high:.1f}] |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--worlds", nargs="+", default=["synthetic_t3", "real_annotations_t3"], choices=list(WORLDS))
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--workdir", type=Path, default=Path("workdirs/recipe"))
+    args = parser.parse_args()
+    rows = []
+    for world in args.worlds:
+        for variant in args.variants:
+            rows.append(run(world, variant, args.workdir / world / variant.replace(" ", "_")))
+            print(to_markdown(rows[-1:]).splitlines()[-1], flush=True)
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "recipe.json").write_text(json.dumps(rows, indent=2) + "\n")
+    (RESULTS / "recipe.md").write_text(to_markdown(rows))
+    print(to_markdown(rows))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,175 @@
+"""The pure, jittable parts of training: TrainState, the optimiser, train_step (pmap-ready), eval_step, and their
+forms for several seeds (train.num_seeds = S > 1: S independent seeds stacked on a leading seed axis, seed s being
+the run that config.seed + s would give alone). One seed has no seed axis: its state, checkpoints and compiled step
+are those of a single run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import optax
+from flax import struct
+from flax.training import train_state
+
+from plate_jax.augment import augment_features, augment_windows
+from plate_jax.data.pipeline import Batch
+from plate_jax.losses import plate_loss
+
+Metrics = dict[str, jax.Array]
+
+
+@dataclasses.dataclass(frozen=True)
+class LossWeights:
+    state_weight: float = 1.0
+    action_weight: float = 1.0
+    state_target_gradient: bool = True
+    label_smoothing: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Augmentation:
+    """Training windows (plate_jax.augment). Images: a shift of up to `shift` pixels, and with `colour` a colour
+    change. Features: Gaussian `noise` (relative to each observation's scale) and feature `dropout`."""
+
+    shift: int = 0
+    colour: bool = False
+    noise: float = 0.0
+    dropout: float = 0.0
+
+
+class TrainState(train_state.TrainState):
+    loss: LossWeights = struct.field(pytree_node=False, default=LossWeights())
+    augmentation: Augmentation = struct.field(pytree_node=False, default=Augmentation())
+
+
+def seed_keys(config: ml_collections.ConfigDict) -> tuple[jax.Array, jax.Array]:
+    """The initialisation and dropout keys of each seed, [S] each (one key each for one seed): seed s's are those
+    of config.seed + s alone."""
+    if config.train.num_seeds < 1:
+        raise ValueError(f"config.train.num_seeds must be >= 1, got {config.train.num_seeds}")
+    keys = [jax.random.split(jax.random.key(config.seed + s)) for s in range(config.train.num_seeds)]
+    if len(keys) == 1:
+        return keys[0][0], keys[0][1]
+    return jnp.stack([k[0] for k in keys]), jnp.stack([k[1] for k in keys])
+
+
+def create_train_states(config, model, obs_shape, obs_dtype, total_steps: int = 1) -> TrainState:
+    """A fresh train state per seed, stacked on a leading seed axis [S, ...] (one state for one seed)."""
+    init_keys, _ = seed_keys(config)
+    if init_keys.ndim == 0:
+        return create_train_state(config, model, obs_shape, obs_dtype, init_keys, total_steps)
+    return jax.vmap(lambda key: create_train_state(config, model, obs_shape, obs_dtype, key, total_steps))(init_keys)
+
+
+def seed_slice(tree, s: int):
+    """Seed s of a tree with a leading seed axis (a train state, its parameters, metric sums)."""
+    return jax.tree.map(lambda x: x[s], tree)
+
+
+def unstack(states: TrainState) -> list[TrainState]:
+    """The train state of each seed."""
+    if states.step.ndim == 0:
+        return [states]
+    return [seed_slice(states, s) for s in range(len(states.step))]
+
+
+def first_step(states: TrainState) -> int:
+    """The step of train states (every seed is at the same one)."""
+    return int(jnp.ravel(states.step)[0])
+
+
+def make_optimizer(train: ml_collections.ConfigDict, total_steps: int) -> optax.GradientTransformation:
+    """The optimiser config.train describes. total_steps (of the whole run) shapes a cosine schedule's values, never
+    the optimiser state's structure, so a state to restore into may be built with any."""
+    learning_rate = train.learning_rate
+    if train.schedule == "cosine":
+        warmup = min(train.warmup_epochs * total_steps // max(train.num_epochs, 1), total_steps - 1)
+        learning_rate = optax.warmup_cosine_decay_schedule(0.0, train.learning_rate, warmup, max(total_steps, 1))
+    elif train.schedule != "constant":
+        raise ValueError(f"config.train.schedule must be 'constant' or 'cosine', got {train.schedule!r}")
+    if train.optimizer == "adam":
+        return optax.adam(learning_rate)
+    if train.optimizer == "adamw":  # kernels only: biases and per-feature scales (1-d) are not decayed
+        decayed = lambda params: jax.tree.map(lambda x: x.ndim > 1, params)  # noqa: E731
+        return optax.adamw(learning_rate, weight_decay=train.weight_decay, mask=decayed)
+    raise ValueError(f"config.train.optimizer must be 'adam' or 'adamw', got {train.optimizer!r}")
+
+
+def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array, total_steps: int = 1) -> TrainState:
+    """A fresh train state of `model` (a planner of plate_jax.models) for observations of this shape and dtype;
+    total_steps: of the whole run, for the learning-rate schedule (make_optimizer)."""
+    horizon = config.data.horizon
+    t = config.train
+    augmentation = Augmentation(t.augment_shift, t.augment_colour, t.feature_noise, t.feature_dropout)
+    if (augmentation.shift or augmentation.colour) and len(obs_shape) != 3:
+        raise ValueError(
+            "train.augment_shift / train.augment_colour apply to image observations [height, width, channels]; "
+            f"these are {obs_shape}"
+        )
+    if (augmentation.noise or augmentation.dropout) and len(obs_shape) != 1:
+        raise ValueError(f"train.feature_noise / train.feature_dropout apply to feature vectors; these are {obs_shape}")
+    obs = jnp.zeros((1, horizon + 1, *obs_shape), obs_dtype)
+    params = model.init(rng, obs, jnp.zeros((1, horizon), jnp.int32))["params"]
+    return TrainState.create(
+        apply_fn=model.apply,
+        params=params,
+        tx=make_optimizer(config.train, total_steps),
+        loss=LossWeights(**config.loss),
+        augmentation=augmentation,
+    )
+
+
+def _loss_terms(state: TrainState, params, batch: Batch, rngs, deterministic: bool):
+    states, next_states, logits = state.apply_fn(
+        {"params": params}, batch["obs"], batch["actions"], deterministic=deterministic, rngs=rngs
+    )
+    return plate_loss(states, next_states, logits, batch["actions"], **dataclasses.asdict(state.loss))
+
+
+def _sums(terms: dict[str, jax.Array]) -> Metrics:
+    """Per-sample terms summed over the batch, plus the sample count: normalised on the host."""
+    sums = {key: value.sum() for key, value in terms.items()}
+    sums["count"] = jnp.asarray(terms["loss"].shape[0], jnp.float32)
+    return sums
+
+
+def train_step(
+    state: TrainState, batch: Batch, rng: jax.Array, *, axis_name: str | None = None
+) -> tuple[TrainState, Metrics]:
+    """One Adam step on a batch. With `axis_name`, gradients are averaged and metric sums added across that axis."""
+    rng = jax.random.fold_in(rng, state.step)
+    if axis_name is not None:
+        rng = jax.random.fold_in(rng, jax.lax.axis_index(axis_name))
+    a = state.augmentation
+    if a.shift or a.colour:
+        obs = augment_windows(batch["obs"], jax.random.fold_in(rng, 1), shift=a.shift, colour=a.colour)
+        batch = {**batch, "obs": obs}
+    if a.noise or a.dropout:
+        obs = augment_features(batch["obs"], jax.random.fold_in(rng, 2), noise=a.noise, dropout=a.dropout)
+        batch = {**batch, "obs": obs}
+    grad_fn = jax.value_and_grad(lambda p: _loss_terms(state, p, batch, {"dropout": rng}, False), has_aux=True)
+    (_, terms), grads = grad_fn(state.params)
+    sums = _sums(terms)
+    if axis_name is not None:
+        grads = jax.lax.pmean(grads, axis_name)
+        sums = jax.lax.psum(sums, axis_name)
+    return state.apply_gradients(grads=grads), sums
+
+
+@jax.jit
+def eval_step(state: TrainState, batch: Batch) -> Metrics:
+    """Teacher-forced loss terms without dropout, as sums plus a count."""
+    _, terms = _loss_terms(state, state.params, batch, {}, True)
+    return _sums(terms)
+
+
+def seeds_step(states: TrainState, batch: Batch, rngs: jax.Array) -> tuple[TrainState, Metrics]:
+    """train_step for every seed: vmapped over the leading seed axis of the states, the batch and the rngs [S]; for
+    one seed (a single key, no seed axis) train_step itself."""
+    if rngs.ndim == 0:
+        return train_step(states, batch, rngs)
+    return jax.vmap(train_step)(states, batch, rngs)
