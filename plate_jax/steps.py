@@ -11,6 +11,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import ml_collections
+import numpy as np
 import optax
 from flax import struct
 from flax.training import train_state
@@ -72,14 +73,14 @@ def seed_slice(tree, s: int):
 
 def unstack(states: TrainState) -> list[TrainState]:
     """The train state of each seed."""
-    if states.step.ndim == 0:
+    if np.ndim(states.step) == 0:  # a restored single state's step may be a Python int
         return [states]
     return [seed_slice(states, s) for s in range(len(states.step))]
 
 
 def first_step(states: TrainState) -> int:
     """The step of train states (every seed is at the same one)."""
-    return int(jnp.ravel(states.step)[0])
+    return int(np.ravel(states.step)[0])
 
 
 def make_optimizer(train: ml_collections.ConfigDict, total_steps: int) -> optax.GradientTransformation:
