@@ -91,3 +91,19 @@ def test_missing_checkpoints_and_workdirs_are_clear_errors(evaluated, tmp_path):
     command = [sys.executable, "evaluate.py", "--config", "configs/synthetic_t3.py", "--workdir", str(tmp_path / "no")]
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert result.returncode == 1 and "holds no training run (train first with train.py)" in result.stderr
+
+
+def test_several_seeds_give_seed_means_a_per_seed_table_and_an_ensemble(cache_dir, tmp_path):
+    config = tiny_config(cache_dir, **EVAL, **{"train.num_seeds": 2, "eval.readouts": False})
+    trained = training.train_and_evaluate(config, tmp_path)
+    results = evaluation.evaluate(config, tmp_path)
+    rows = {row["method"]: row for row in results["methods"]}
+    seeds = results["seeds"]["PlaTe, greedy"]
+    assert [s["seed"] for s in seeds["per_seed"]] == [0, 1]
+    assert rows["PlaTe, greedy"]["sr"] == pytest.approx(seeds["sr"]["mean"])
+    assert rows["PlaTe, greedy"]["sr"] == pytest.approx(trained["test"]["sr"])  # training's own seed mean
+    low, high = seeds["sr"]["interval"]
+    assert low <= seeds["sr"]["mean"] <= high
+    assert {"PlaTe, ensemble of 2, greedy", "PlaTe, ensemble of 2, beam 3 + prior"} <= set(rows)
+    assert "DDN, greedy" in results["seeds"]  # DDN was trained with the same seeds
+    assert "| PlaTe, greedy | " in (tmp_path / "results.md").read_text().split("Each seed's test SR")[1]
