@@ -9,9 +9,11 @@ import sys
 from absl import app, flags, logging
 from ml_collections import config_flags
 
+from plate_jax.cli import parse_flags
 from plate_jax.data.crosstask import ReleaseFormatError
 from plate_jax.evaluation import evaluate
 from plate_jax.training import TrainingDiverged
+from plate_jax.workdir import WorkdirBusy
 
 config_flags.DEFINE_config_file("config", None, "the configs/*.py file the run was trained with", lock_config=True)
 flags.DEFINE_string("workdir", None, "the training run's folder")
@@ -27,9 +29,9 @@ def main(argv):
         sys.exit(f"error: --checkpoint must be best, latest or a step number, got {checkpoint!r}")
     try:
         evaluate(flags.FLAGS.config, flags.FLAGS.workdir, int(checkpoint) if checkpoint.isdigit() else checkpoint)
-    except (ValueError, FileNotFoundError, ReleaseFormatError, TrainingDiverged) as error:
+    except (ValueError, FileNotFoundError, ReleaseFormatError, TrainingDiverged, WorkdirBusy) as error:
         sys.exit(f"error: {error}")
 
 
 if __name__ == "__main__":
-    app.run(main)
+    app.run(main, flags_parser=parse_flags)

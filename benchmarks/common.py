@@ -19,12 +19,12 @@ def machine() -> str:
     return f"{platform.processor() or platform.machine()}, {multiprocessing.cpu_count()} cores"
 
 
-def load_config(path: str | Path):
-    """get_config() of a configs/*.py file."""
+def load_config(path: str | Path, variant: str = ""):
+    """get_config(variant) of a configs/*.py file (its default without one)."""
     spec = importlib.util.spec_from_file_location(Path(path).stem, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.get_config()
+    return module.get_config(variant) if variant else module.get_config()
 
 
 def write_results(name: str, result: dict, markdown: str) -> None:

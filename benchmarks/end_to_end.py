@@ -1,12 +1,12 @@
-"""End to end: the paper's full training (configs/crosstask_t3.py: T = 3, 200 epochs, Adam 1e-4, batch 64) on the
-real-annotation world at CrossTask's size (all 2,750 annotated videos of ../shared, generated 3200-d features), timed
-from the call to the written results: data loading, training, validation every 10 epochs, checkpoints, and the final
-validation and test planning.
+"""End to end: the paper's full training (configs/crosstask_t3.py:paper: T = 3, 200 epochs, Adam 1e-4, batch 64) on
+the real-annotation world at CrossTask's size (all 2,750 annotated videos of CrossTask's release under DATA_ROOT,
+generated 3200-d features), timed from the call to the written results: data loading, training, validation every 10
+epochs, checkpoints, and the final validation and test planning.
 
-    python -m benchmarks.end_to_end [--shared ../shared] [--workdir workdirs/end_to_end_t3] [--epochs 200]
+    python -m benchmarks.end_to_end --root DATA_ROOT [--workdir workdirs/end_to_end_t3] [--epochs 200]
 
-The features are generated into data/ first if they are not there (once; not timed). The workdir is emptied first so
-nothing resumes. Writes benchmarks/results/end_to_end.{json,md}.
+The features are generated into the cache (plate_jax.data.cache_root) first if they are not there (once; not timed).
+The workdir is emptied first so nothing resumes. Writes benchmarks/results/end_to_end.{json,md}.
 """
 
 import argparse
@@ -17,7 +17,7 @@ from pathlib import Path
 import jax
 
 from benchmarks.common import load_config, machine, peak_rss_mib, write_results
-from plate_jax.data import generated_features, synthetic
+from plate_jax.data import cache_root, generated_features, synthetic
 from plate_jax.training import train_and_evaluate
 
 CONFIGS = Path(__file__).parent.parent / "configs"
@@ -43,14 +43,15 @@ def to_markdown(r: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--shared", default="../shared")
+    parser.add_argument("--root", required=True, help="DATA_ROOT holding crosstask_release/ (CrossTask's annotations)")
     parser.add_argument("--workdir", default="workdirs/end_to_end_t3")
     parser.add_argument("--epochs", type=int, default=200)
     args = parser.parse_args()
-    config = load_config(CONFIGS / "crosstask_t3.py")
-    config.data.source, config.data.annotations = "synthetic", args.shared
+    config = load_config(CONFIGS / "crosstask_t3.py", "paper")
+    config.data.source, config.data.root = "real_annotations", args.root
     config.train.num_epochs = args.epochs
-    generated_features(Path(args.shared), synthetic.FeatureConfig(**config.data.features), Path(config.data.cache_dir))
+    features = synthetic.FeatureConfig(**config.data.features)
+    generated_features(Path(args.root), features, cache_root(config.data.cache_dir))
     shutil.rmtree(args.workdir, ignore_errors=True)
     start = time.perf_counter()
     results = train_and_evaluate(config, args.workdir)

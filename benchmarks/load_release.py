@@ -1,7 +1,7 @@
 """Load time, peak memory and window counts of the real-annotation world: CrossTask's 2,750 annotated videos with
 generated 3200-d features (about 8.5 GB), under every split protocol, for T = 3 and 4.
 
-    python -m benchmarks.load_release [--shared ../shared] [--cache-dir data]
+    python -m benchmarks.load_release --root DATA_ROOT [--cache-dir DIR]
 
 Generates the features on first use (the cache configs/real_annotations_t*.py use). The measurement runs in a fresh
 process so its peak RSS is the loader's own.
@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from benchmarks.common import machine, write_results
-from plate_jax.data import crosstask, generated_features, synthetic
+from plate_jax.data import cache_root, crosstask, generated_features, synthetic
 from plate_jax.data.windows import build_windows
 
 
@@ -79,14 +79,14 @@ def to_markdown(result: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--shared", type=Path, default=Path("../shared"))
-    parser.add_argument("--cache-dir", type=Path, default=Path("data"))
+    parser.add_argument("--root", type=Path, required=True, help="DATA_ROOT holding crosstask_release/")
+    parser.add_argument("--cache-dir", default="", help="the world cache (default: plate_jax.data.cache_root)")
     args = parser.parse_args()
     start = time.perf_counter()
-    features = generated_features(args.shared, synthetic.FeatureConfig(), args.cache_dir)
+    features = generated_features(args.root, synthetic.FeatureConfig(), cache_root(args.cache_dir))
     generation_seconds = time.perf_counter() - start
     with multiprocessing.get_context("spawn").Pool(1) as pool:
-        result = pool.apply(measure, (args.shared, features))
+        result = pool.apply(measure, (args.root, features))
     result["generation_seconds"] = generation_seconds
     result["machine"] = machine()
     write_results("load_release", result, to_markdown(result))

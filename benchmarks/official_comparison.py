@@ -55,7 +55,7 @@ TORCH_STEP = Path(__file__).parent / "official_torch_step.py"
 TRAIN_WINDOWS = 9789  # the real-annotation world, T = 3, random 70/30 split: training windows
 EPOCHS = 200  # the paper's
 PLAN_HORIZONS = (3, 4)
-JAX_MODELS = {"reference_arch": "reference_arch.py", "paper": "crosstask_t3.py"}
+JAX_MODELS = {"reference_arch": ("reference_arch.py", ""), "paper": ("crosstask_t3.py", "paper")}  # file, variant
 
 
 def jax_params(tree) -> int:
@@ -106,7 +106,7 @@ class Measure:
     def jax_train(self, name: str, steps: int) -> dict:
         first = name not in self.train
         if first:
-            config = load_config(CONFIGS / JAX_MODELS[name])
+            config = load_config(CONFIGS / JAX_MODELS[name][0], JAX_MODELS[name][1])
             _, state, batch, step = train_setup(config, config.train.batch_size)
             compiled, compile_seconds, planned = compile_timed(step, state, batch)
             self.train[name] = {
@@ -144,7 +144,7 @@ class Measure:
         for horizon in PLAN_HORIZONS:
             first = (name, horizon) not in self.plans
             if first:
-                config = load_config(CONFIGS / JAX_MODELS[name])
+                config = load_config(CONFIGS / JAX_MODELS[name][0], JAX_MODELS[name][1])
                 config.data.horizon = horizon  # the model's max_len is the trained T
                 model, state, batch, _ = train_setup(config, 1)  # a random window's first and last observation
                 search = jax.jit(lambda p, s, g, m=model, t=horizon: plan(m, p, s, g, horizon=t, beam_size=1))

@@ -102,7 +102,7 @@ def main() -> None:
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 64, 1024])
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    paper = load_config(CONFIGS / "crosstask_t3.py")
+    paper = load_config(CONFIGS / "crosstask_t3.py", "paper")
     reference = load_config(CONFIGS / "reference_arch.py")
     settings = [
         ("paper", paper, 105, k, t, b) for t in args.horizons for k in args.beam_sizes for b in args.batch_sizes

@@ -109,7 +109,8 @@ def main() -> None:
     parser.add_argument("--reference-batch-sizes", type=int, nargs="+", default=[90, 256, 1024])
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    settings = [("paper", load_config(CONFIGS / f"crosstask_t{t}.py"), b) for t in (3, 4) for b in args.batch_sizes]
+    paper = {t: load_config(CONFIGS / f"crosstask_t{t}.py", "paper") for t in (3, 4)}
+    settings = [("paper", paper[t], b) for t in (3, 4) for b in args.batch_sizes]
     reference = load_config(CONFIGS / "reference_arch.py")
     settings += [("reference_arch", reference, b) for b in args.reference_batch_sizes]
     result = measured_run(measure, settings, args.repeats)

@@ -1,4 +1,5 @@
-"""PlaTe on CrossTask, T = 4, the paper's settings (Table I): 8 layers, 8 heads, L_s = 32, Adam 1e-4, 200 epochs.
+"""PlaTe on CrossTask, T = 4: the paper's model (8 layers, 8 heads, L_s = 32) with the recipe, 40 epochs;
+`:paper` is the paper's training (Table I: Adam 1e-4, 200 epochs).
 
     python train.py --config configs/crosstask_t4.py --workdir workdirs/crosstask_t4 --config.data.root=DATA_ROOT
     python evaluate.py --config configs/crosstask_t4.py --workdir workdirs/crosstask_t4 --config.data.root=DATA_ROOT
@@ -11,5 +12,5 @@ from plate_jax.config import crosstask_config
 
 
 def get_config(variant: str = ""):
-    """variant: "" (the README's tables), "recipe" (the candidate recipe) or "paper" (--config FILE.py:VARIANT)."""
+    """variant (--config FILE.py:VARIANT): "" the recipe, "plain" its levers off, or "paper" the paper's training."""
     return crosstask_config(horizon=4, variant=variant)

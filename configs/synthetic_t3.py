@@ -1,16 +1,16 @@
-"""PlaTe on the built-in procedural-video world, T = 3 (generated into data/ on first use; no download).
+"""PlaTe on the built-in procedural-video world, T = 3 (generated into the cache on first use; no download).
 
     python train.py --config configs/synthetic_t3.py --workdir workdirs/synthetic_t3
     python evaluate.py --config configs/synthetic_t3.py --workdir workdirs/synthetic_t3
 
-Expected on a 2-core CPU: training about 3 minutes, evaluation about 1.5 (DDN's training included). Test SR: PlaTe
-greedy 22.4 %, beam 10 22.7 %, beam 10 + prior 23.3 %; DDN (beam 10) 10.4 %, retrieval 2.5 %, random 0.0 %.
-Greedy accuracy 47.8 %, per-sample mIoU 58.3 %.
+Expected with the recipe (the default), one seed: test SR PlaTe greedy 35.7 %, beam 10 36.1 %, beam 10 + prior
+37.1 %; DDN (beam 10) 27.4 %; ridge read-out 51.0 %, MLP read-out 31.2 %, retrieval 2.5 %, random 0.0 %. Greedy
+accuracy 62.7 %, per-sample mIoU 73.6 %. `:plain` (the settings before the recipe): PlaTe greedy 22.4 %.
 """
 
 from plate_jax.config import synthetic_config
 
 
 def get_config(variant: str = ""):
-    """variant: "" (the README's tables), "recipe" (the candidate recipe) or "paper" (--config FILE.py:VARIANT)."""
+    """variant (--config FILE.py:VARIANT): "" the recipe, "plain" its levers off, or "paper" the paper's training."""
     return synthetic_config(horizon=3, variant=variant)

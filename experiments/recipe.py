@@ -1,15 +1,16 @@
 """The training recipe's ablation: for each world, validation SR and then test SR (greedy, with its bootstrap
-interval over test videos) of the candidate recipe (`configs/<world>.py:recipe`), of the recipe without each of its
-levers, of the settings before it (the configs' default, which the README's tables use), and of the paper's settings
-(`configs/<world>.py:paper`).
+interval over test videos) of the recipe (`configs/<world>.py`, the default), of the recipe without each of its
+levers, of the settings before it (`configs/<world>.py:plain`: Adam at 1e-3, constant, for as many epochs, every
+lever off), and of the paper's settings (`configs/<world>.py:paper`).
 
     python -m experiments.recipe [--worlds synthetic_t3 real_annotations_t3 ...] [--workdir workdirs/recipe]
-                                 [--variants recipe paper ...]
+                                 [--variants recipe paper ...] [--root DATA_ROOT]
 
 Worlds are configs/<name>.py, plus generated variants for choosing the recipe on validation across worlds (never on
 test): synthetic_t3/seed1 (another world seed), synthetic_t3/noisy (features.noise 4.5), synthetic_t3/gap (appearance
 gap 5), synthetic_t3/tasks18 (18 tasks). Each row trains into WORKDIR/<world>/<variant> (a finished run is reused,
-an unfinished one resumes), with one seed. Writes experiments/results/recipe.{json,md}.
+an unfinished one resumes), with one seed. Writes experiments/results/recipe.{json,md}, keeping the rows of worlds
+and variants not run this time.
 """
 
 from __future__ import annotations
@@ -39,15 +40,17 @@ WORLDS = {  # name: (config file, overrides)
 }
 # Each lever of the recipe (plate_jax.config.recipe), and the fields that turn it off.
 LEVERS = {
+    "whitening": {"model.encoder.whiten": 0},
+    "predicted states": {"model.plate.state_inputs": "observed"},
     "weight decay": {"train.optimizer": "adam", "train.weight_decay": 0.0},
     "cosine schedule": {"train.schedule": "constant", "train.warmup_epochs": 0},
     "temporal jitter": {"data.jitter": 0},
     "label smoothing": {"loss.label_smoothing": 0.0},
 }
 VARIANTS = {  # name: (config variant, overrides)
-    "recipe": ("recipe", {}),
-    **{f"recipe without {name}": ("recipe", off) for name, off in LEVERS.items()},
-    "before the recipe": ("", {}),
+    "recipe": ("", {}),
+    **{f"recipe without {name}": ("", off) for name, off in LEVERS.items()},
+    "before the recipe": ("plain", {}),
     "paper": ("paper", {}),
 }
 
@@ -59,12 +62,13 @@ def load_config(name: str, variant: str):
     return module.get_config(variant) if variant else module.get_config()
 
 
-def run(world: str, variant: str, workdir: Path) -> dict:
-    """Train (or reuse) one row; its validation SR and test SR with the bootstrap interval over test videos."""
+def run(world: str, variant: str, workdir: Path, root: str) -> dict:
+    """Train (or reuse) one row; its validation SR and test SR with the bootstrap interval over test videos. root:
+    config.data.root, the CrossTask release of the real-annotation worlds."""
     config_name, world_overrides = WORLDS[world]
     config_variant, overrides = VARIANTS[variant]
     config = load_config(config_name, config_variant)
-    config.update_from_flattened_dict({**world_overrides, **overrides, "train.num_seeds": 1})
+    config.update_from_flattened_dict({**world_overrides, **overrides, "train.num_seeds": 1, "data.root": root})
     data = load_datasets(config.data)
     results_path = workdir / "train_results.json"
     if not results_path.exists():
@@ -101,14 +105,19 @@ def main() -> None:
     parser.add_argument("--worlds", nargs="+", default=["synthetic_t3", "real_annotations_t3"], choices=list(WORLDS))
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--workdir", type=Path, default=Path("workdirs/recipe"))
+    parser.add_argument("--root", default="", help="DATA_ROOT holding crosstask_release/, for real_annotations_*")
     args = parser.parse_args()
-    rows = []
-    for world in args.worlds:
+    path = RESULTS / "recipe.json"
+    rows = {(r["world"], r["variant"]): r for r in (json.loads(path.read_text()) if path.exists() else [])}
+    for world in args.worlds:  # rows of other worlds and variants stay as an earlier run wrote them
         for variant in args.variants:
-            rows.append(run(world, variant, args.workdir / world / variant.replace(" ", "_")))
-            print(to_markdown(rows[-1:]).splitlines()[-1], flush=True)
+            row = run(world, variant, args.workdir / world / variant.replace(" ", "_"), args.root)
+            rows[world, variant] = row
+            print(to_markdown([row]).splitlines()[-1], flush=True)
+    order = {key: i for i, key in enumerate((w, v) for w in WORLDS for v in VARIANTS)}
+    rows = [rows[key] for key in sorted(rows, key=lambda key: order.get(key, len(order)))]
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "recipe.json").write_text(json.dumps(rows, indent=2) + "\n")
+    path.write_text(json.dumps(rows, indent=2) + "\n")
     (RESULTS / "recipe.md").write_text(to_markdown(rows))
     print(to_markdown(rows))
 

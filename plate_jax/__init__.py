@@ -15,6 +15,9 @@ one thing across the package:
     U  seconds of a video                         J  tasks
     E  evaluation episodes                        Z  directions of the generated appearance offsets
     M  scene shapes of one kind (renderer)        Y, X, C  image rows, columns and channels
+
+A trained run plans from other JAX code with no dataset: planner = load_planner(WORKDIR), then
+planner(obs_start, obs_goal, beam_size=3) -> Plan, inside the caller's jax.jit too (plate_jax.planner).
 """
 
 from plate_jax.config import base_config
@@ -23,6 +26,7 @@ from plate_jax.data.pipeline import PlanningSet, batches
 from plate_jax.data.splits import make_split
 from plate_jax.data.windows import build_windows
 from plate_jax.models import DDN, PlanningTransformer, make_model
+from plate_jax.planner import Planner, SearchOptions, load_planner
 from plate_jax.planning import Beams, Plan, beam_search, plan, transition_log_prior
 from plate_jax.steps import TrainState, train_step
 from plate_jax.training import train_and_evaluate
@@ -31,13 +35,16 @@ __all__ = [
     "DDN",
     "Beams",
     "Plan",
+    "Planner",
     "PlanningSet",
     "PlanningTransformer",
+    "SearchOptions",
     "TrainState",
     "base_config",
     "batches",
     "beam_search",
     "build_windows",
+    "load_planner",
     "load_release",
     "make_model",
     "make_split",

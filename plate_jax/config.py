@@ -13,11 +13,12 @@ def base_config() -> ml_collections.ConfigDict:
     c.seed = 0  # parameter init, dropout and batch order
 
     c.data = ml_collections.ConfigDict()
-    c.data.source = "crosstask"  # crosstask: a release on disk; synthetic: the built-in procedural-video world; ur5
-    c.data.root = ""  # crosstask: DATA_ROOT holding crosstask_release/ (and crosstask_features/)
+    c.data.source = "crosstask"  # crosstask: a release on disk; synthetic: the built-in procedural-video world;
+    #                              real_annotations: a release's annotations with generated features; ur5
+    c.data.root = ""  # crosstask, real_annotations: DATA_ROOT holding crosstask_release/ (and crosstask_features/)
     c.data.features_dir = ""  # crosstask: features folder when not DATA_ROOT/crosstask_features
-    c.data.annotations = ""  # synthetic: DATA_ROOT of a real release; its annotations get generated features
-    c.data.cache_dir = "data"  # synthetic: worlds are generated here on first use
+    c.data.cache_dir = ""  # synthetic: worlds are generated here on first use ("": $PLATE_JAX_CACHE, else
+    #                         ~/.cache/plate-jax; a relative path is taken from the current directory)
     c.data.world = dataclasses.asdict(synthetic.WorldConfig())  # synthetic: tasks, steps, videos, variation
     c.data.features = dataclasses.asdict(synthetic.FeatureConfig())  # synthetic: feature weights, gap, noise
     c.data.ur5 = dataclasses.asdict(ur5.UR5Config())  # ur5: demonstrations, episodes, image size, appearances
@@ -40,6 +41,8 @@ def base_config() -> ml_collections.ConfigDict:
     c.model.encoder.kind = "mlp"  # mlp for feature vectors, conv for images
     c.model.encoder.hidden = 64  # the encoder's hidden Dense layer
     c.model.encoder.state_dim = 32  # L_s, the latent state size
+    c.model.encoder.whiten = 0  # mlp: principal directions each observation is whitened onto, at most its width (0:
+    #                             a layer norm instead)
     c.model.plate = ml_collections.ConfigDict()  # PlanningTransformer's fields (models.plate)
     c.model.plate.d_model = 128  # transformer width (the paper's 137 = 32 + 105 is not divisible by 8 heads)
     c.model.plate.num_layers = 8  # transformer blocks
@@ -47,6 +50,8 @@ def base_config() -> ml_collections.ConfigDict:
     c.model.plate.mlp_dim = 512  # hidden width of each block's MLP
     c.model.plate.dropout = 0.1  # attention and residual dropout
     c.model.plate.state_noise = 0.0  # training: Gaussian noise of this std on the states s_2.. fed to the transformer
+    c.model.plate.state_inputs = "observed"  # the states s_2.. fed in training: observed f(o_t, o_g) (paper) or the
+    #                                          model's own predictions, as planning feeds them
     c.model.ddn = ml_collections.ConfigDict()  # DDN's fields (models.ddn)
     c.model.ddn.hidden = 256  # hidden width of the policy and dynamics MLPs (two hidden layers each)
 
@@ -102,13 +107,18 @@ def base_config() -> ml_collections.ConfigDict:
     return c
 
 
-VARIANTS = ("", "recipe", "paper")  # configs/FILE.py:VARIANT
+VARIANTS = ("", "plain", "paper")  # configs/FILE.py:VARIANT: "" the recipe; plain: its levers off; paper
 
 
-def recipe(c: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
-    """The candidate training recipe for feature worlds, being chosen on validation SR over several generated worlds
-    (experiments/recipe.py): decoupled weight decay, a cosine schedule after a short warm-up, label smoothing and
-    temporal jitter of the training windows."""
+def recipe(c: ml_collections.ConfigDict, *, num_epochs: int) -> ml_collections.ConfigDict:
+    """The training recipe for feature worlds (chosen on validation SR over generated worlds:
+    experiments/recipe.py): each observation whitened onto its top 128 principal directions, the model fed its own
+    predicted states in training as in planning, AdamW with decoupled weight decay, a cosine schedule after a short
+    warm-up at a peak of 1e-3, label smoothing, and temporal jitter of the training windows."""
+    c.model.encoder.whiten = 128
+    c.model.plate.state_inputs = "predicted"
+    c.train.num_epochs = num_epochs
+    c.train.learning_rate = 1e-3
     c.train.optimizer = "adamw"
     c.train.weight_decay = 0.5
     c.train.schedule = "cosine"
@@ -119,24 +129,25 @@ def recipe(c: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
 
 
 def _variant(c: ml_collections.ConfigDict, variant: str, *, num_epochs: int) -> ml_collections.ConfigDict:
-    """Variant "": Adam at 1e-3, constant, for `num_epochs` (the README's tables); "recipe": the same with recipe();
-    "paper": the paper's settings (Adam, 1e-4, constant, 200 epochs: base_config's training fields as they are)."""
+    """Variant "": the recipe for `num_epochs`; "plain": Adam at 1e-3, constant, for `num_epochs`, and none of the
+    recipe's levers (the settings before it); "paper": the paper's settings (Adam, 1e-4, constant, 200 epochs, a
+    layer norm on each observation: base_config's fields as they are)."""
     if variant not in VARIANTS:
         raise ValueError(f"config variant must be one of {VARIANTS} (configs/FILE.py:VARIANT), got {variant!r}")
-    if variant == "paper":
+    if variant == "plain":
+        c.train.num_epochs, c.train.learning_rate = num_epochs, 1e-3
         return c
-    c.train.num_epochs = num_epochs
-    c.train.learning_rate = 1e-3
-    return recipe(c) if variant == "recipe" else c
+    return c if variant == "paper" else recipe(c, num_epochs=num_epochs)
 
 
 def crosstask_config(horizon: int, variant: str = "") -> ml_collections.ConfigDict:
-    """A CrossTask download (configs/crosstask_t*.py; needs --config.data.root): the paper's settings (variant ""
-    or "paper"), or the recipe (variant "recipe")."""
+    """A CrossTask download (configs/crosstask_t*.py; needs --config.data.root), in a variant of _variant: the recipe
+    for 40 epochs, as the real-annotation world of the same size, or the paper's settings."""
     c = base_config()
     c.data.source = "crosstask"
     c.data.horizon = horizon
-    return _variant(c, variant or "paper", num_epochs=200)
+    c.train.eval_every = 5
+    return _variant(c, variant, num_epochs=40)
 
 
 def synthetic_config(horizon: int, variant: str = "") -> ml_collections.ConfigDict:
@@ -144,15 +155,14 @@ def synthetic_config(horizon: int, variant: str = "") -> ml_collections.ConfigDi
     c = base_config()
     c.data.source = "synthetic"
     c.data.horizon = horizon
-    return _variant(c, variant, num_epochs=100)  # the paper's 200 epochs at 1e-4 would not fit minutes on 2 cores
+    return _variant(c, variant, num_epochs=100)  # about 3,100 steps at batch 64
 
 
 def real_annotations_config(horizon: int, variant: str = "") -> ml_collections.ConfigDict:
-    """CrossTask's real annotations in ../shared with generated features (configs/real_annotations_t*.py), in a
-    variant of _variant."""
+    """CrossTask's real annotations (--config.data.root=DATA_ROOT holding crosstask_release/) with generated
+    features (configs/real_annotations_t*.py), in a variant of _variant."""
     c = base_config()
-    c.data.source = "synthetic"
-    c.data.annotations = "../shared"
+    c.data.source = "real_annotations"
     c.data.horizon = horizon
     c.train.eval_every = 5
     return _variant(c, variant, num_epochs=40)  # about 6,000 steps at batch 64, as many as the synthetic configs take

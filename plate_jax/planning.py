@@ -9,11 +9,18 @@ A planner model provides two methods, called through `model.apply`:
     plan_start(obs_O, goal_O, num_beams, horizon) -> (state_S, carry)    # s_1 = f(o_1, o_g), a carry per beam
     plan_step(states_KxS, prev_actions_K, index, carry) -> (logits_KxV, next_states_KxVxS, carry)
 prev action -1 is the start (BOS); next_states_KxVxS is the state after taking each action from each beam.
+
+Invalid inputs: `plan` marks a trajectory whose observations are not all finite (NaN, inf), or whose best plan came
+out non-finite (an observation so large, 1e30, that the network overflows), with valid = False and a score and
+log_prob of -inf for it and all its beams; its actions mean nothing. Search options out of range (beam_size or
+horizon < 1, max_discrepancy < 0) raise a ValueError naming the argument.
 """
 
 from __future__ import annotations
 
 import functools
+import math
+import numbers
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -35,13 +42,15 @@ class Beams(NamedTuple):
 
 
 class Plan(NamedTuple):
-    """The best plan of each trajectory, and all K beams."""
+    """The best plan of each trajectory, and all K beams. valid is False for a trajectory with a non-finite
+    observation or a non-finite best plan: its score and log_prob (and its beams') are -inf, its actions meaningless."""
 
     actions: jax.Array  # [B, T] int32
-    score: jax.Array  # [B]
-    log_prob: jax.Array  # [B]
+    score: jax.Array  # [B], -inf where not valid
+    log_prob: jax.Array  # [B], -inf where not valid
     states: jax.Array  # [B, T+1, S]
     beams: Beams  # [B, K, ...]
+    valid: jax.Array  # [B] bool
 
 
 class BeamState(NamedTuple):
@@ -78,6 +87,7 @@ def beam_search(
     paper's discrepancy constraint; None: off). log_prior [V+1, V]: log P(a_t | a_{t-1}), the last row for t = 1,
     added to the score with prior_weight.
     """
+    check_search(horizon=horizon, beam_size=beam_size, max_discrepancy=max_discrepancy)
     k = beam_size
     states_KxS = jnp.broadcast_to(state_S, (k, *state_S.shape))
     alive_K = jnp.zeros(k).at[1:].set(-jnp.inf)  # one live beam at the start
@@ -96,6 +106,11 @@ def beam_search(
         log_probs_KxV = jax.nn.log_softmax(logits_KxV.astype(jnp.float32))
         num_actions = log_probs_KxV.shape[-1]
         candidates_KxV = beams.score[:, None] + log_probs_KxV
+        if log_prior is not None and log_prior.shape != (num_actions + 1, num_actions):
+            raise ValueError(
+                f"log_prior must be [V+1, V] = {(num_actions + 1, num_actions)} for the model's {num_actions} actions, "
+                f"got {log_prior.shape}"
+            )
         if log_prior is not None:
             candidates_KxV += (
                 prior_weight * log_prior[jnp.where(beams.prev_actions < 0, num_actions, beams.prev_actions)]
@@ -140,10 +155,12 @@ def plan(
     """Plan `horizon` actions from o_1 to o_g for each of a batch of trajectories: obs_start, obs_goal [B, *obs_shape].
 
     model: a planner (PlanningTransformer or baselines.DDN; its fields are the model config), params its variables.
-    Callable inside another jit, vmap or scan. See `beam_search` for the search options.
+    Callable inside another jit, vmap or scan. See `beam_search` for the search options. A trajectory with a non-finite
+    observation or best plan gets valid = False and a score of -inf (see Plan).
     """
     if obs_start.shape != obs_goal.shape or obs_start.ndim < 2:
         raise ValueError(f"obs_start {obs_start.shape} and obs_goal {obs_goal.shape} must both be [B, *obs_shape]")
+    check_search(horizon=horizon, beam_size=beam_size, max_discrepancy=max_discrepancy)
 
     def one(obs_O, goal_O):
         state_S, carry = model.apply(params, obs_O, goal_O, beam_size, horizon, method="plan_start")
@@ -163,7 +180,38 @@ def plan(
         )
 
     beams = jax.vmap(one)(obs_start, obs_goal)
-    return Plan(beams.actions[:, 0], beams.score[:, 0], beams.log_prob[:, 0], beams.states[:, 0], beams)
+    valid_B = (
+        _finite_rows(obs_start)
+        & _finite_rows(obs_goal)
+        & jnp.isfinite(beams.score[:, 0])
+        & jnp.isfinite(beams.log_prob[:, 0])
+        & _finite_rows(beams.states[:, 0])
+    )
+    invalid_Bx1 = ~valid_B[:, None]
+    beams = beams._replace(
+        score=jnp.where(invalid_Bx1, -jnp.inf, beams.score), log_prob=jnp.where(invalid_Bx1, -jnp.inf, beams.log_prob)
+    )
+    return Plan(beams.actions[:, 0], beams.score[:, 0], beams.log_prob[:, 0], beams.states[:, 0], beams, valid_B)
+
+
+def _finite_rows(x_Bx: jax.Array) -> jax.Array:
+    """[B] bool: every entry of each row is finite (always, for integer observations such as uint8 images)."""
+    if not jnp.issubdtype(x_Bx.dtype, jnp.inexact):
+        return jnp.ones(x_Bx.shape[:1], bool)
+    return jnp.isfinite(x_Bx).reshape(len(x_Bx), -1).all(-1)
+
+
+def check_search(*, horizon, beam_size, max_discrepancy=None) -> None:
+    """A ValueError naming the argument for a horizon or beam_size that is not an int >= 1, or a max_discrepancy
+    that is neither None nor a number >= 0 (checked where it is concrete: plan's is static)."""
+    for name, value in (("horizon", horizon), ("beam_size", beam_size)):
+        if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+    if max_discrepancy is None or isinstance(max_discrepancy, jax.Array):  # off, or a traced bound of beam_search
+        return
+    number = isinstance(max_discrepancy, numbers.Real) and not isinstance(max_discrepancy, bool)
+    if not number or math.isnan(max_discrepancy) or max_discrepancy < 0:
+        raise ValueError(f"max_discrepancy must be None (off) or a number of nats >= 0, got {max_discrepancy!r}")
 
 
 def plan_set(model, params, windows: PlanningSet, *, batch_size: int, devices=None, **options) -> np.ndarray:
@@ -185,3 +233,4 @@ def transition_log_prior(actions_NxT: np.ndarray, num_actions: int, smoothing: f
     np.add.at(counts, (np.full(len(actions_NxT), num_actions), actions_NxT[:, 0]), 1)
     np.add.at(counts, (actions_NxT[:, :-1].ravel(), actions_NxT[:, 1:].ravel()), 1)
     return np.log(counts / counts.sum(1, keepdims=True)).astype(np.float32)
+

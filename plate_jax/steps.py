@@ -19,6 +19,7 @@ from flax.training import train_state
 from plate_jax.augment import augment_features, augment_windows
 from plate_jax.data.pipeline import Batch
 from plate_jax.losses import plate_loss
+from plate_jax.models.encoders import WHITENING, fit_whitening
 
 Metrics = dict[str, jax.Array]
 
@@ -58,12 +59,25 @@ def seed_keys(config: ml_collections.ConfigDict) -> tuple[jax.Array, jax.Array]:
     return jnp.stack([k[0] for k in keys]), jnp.stack([k[1] for k in keys])
 
 
-def create_train_states(config, model, obs_shape, obs_dtype, total_steps: int = 1) -> TrainState:
-    """A fresh train state per seed, stacked on a leading seed axis [S, ...] (one state for one seed)."""
+def create_train_states(
+    config, model, obs_shape, obs_dtype, total_steps: int = 1, train_obs: np.ndarray | None = None
+) -> TrainState:
+    """A fresh train state per seed, stacked on a leading seed axis [S, ...] (one state for one seed). With
+    config.model.encoder.whiten, the encoder's whitening is fit on `train_obs` [N, T+1, O], the training windows'
+    observations (when restoring into it, the checkpoint's values replace it: any train_obs, or none, will do)."""
     init_keys, _ = seed_keys(config)
     if init_keys.ndim == 0:
-        return create_train_state(config, model, obs_shape, obs_dtype, init_keys, total_steps)
-    return jax.vmap(lambda key: create_train_state(config, model, obs_shape, obs_dtype, key, total_steps))(init_keys)
+        states = create_train_state(config, model, obs_shape, obs_dtype, init_keys, total_steps)
+    else:
+        states = jax.vmap(lambda k: create_train_state(config, model, obs_shape, obs_dtype, k, total_steps))(init_keys)
+    if config.model.encoder.whiten and train_obs is not None:
+        k = min(config.model.encoder.whiten, train_obs.shape[-1])  # as the encoder caps it
+        fitted = fit_whitening(train_obs.reshape(-1, train_obs.shape[-1]), k)
+        def fit(path, x):
+            return jnp.broadcast_to(fitted[path[-1].key], x.shape) if path[-1].key in WHITENING else x
+
+        states = states.replace(params=jax.tree_util.tree_map_with_path(fit, states.params))
+    return states
 
 
 def seed_slice(tree, s: int):
@@ -94,8 +108,10 @@ def make_optimizer(train: ml_collections.ConfigDict, total_steps: int) -> optax.
         raise ValueError(f"config.train.schedule must be 'constant' or 'cosine', got {train.schedule!r}")
     if train.optimizer == "adam":
         return optax.adam(learning_rate)
-    if train.optimizer == "adamw":  # kernels only: biases and per-feature scales (1-d) are not decayed
-        decayed = lambda params: jax.tree.map(lambda x: x.ndim > 1, params)  # noqa: E731
+    if train.optimizer == "adamw":  # kernels only: biases, per-feature scales (1-d) and the whitening are not decayed
+        decayed = lambda params: jax.tree_util.tree_map_with_path(  # noqa: E731
+            lambda path, x: x.ndim > 1 and path[-1].key not in WHITENING, params
+        )
         return optax.adamw(learning_rate, weight_decay=train.weight_decay, mask=decayed)
     raise ValueError(f"config.train.optimizer must be 'adam' or 'adamw', got {train.optimizer!r}")
 

@@ -3,11 +3,14 @@
 train.num_seeds = S trains S independent seeds in one jitted step (steps.seeds_step): seed s is the run that
 config.seed + s would give alone, its initialisation, dropout keys and data order. Data order is a function of
 (seed, epoch) and dropout keys of (seed, step), so a run resumed from a checkpoint at an epoch boundary ends with
-exactly the parameters of an uninterrupted run.
+exactly the parameters of an uninterrupted run; a run killed at any moment, or whose newest checkpoint is damaged,
+resumes (plate_jax.checkpointing) to the train_results.json of an uninterrupted one. A run holds WORKDIR/.lock, so a
+second one on the workdir fails at once, and a config it could not finish is refused before any training.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from collections.abc import Iterator
@@ -20,14 +23,14 @@ import numpy as np
 from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
-from plate_jax import distributed, metrics, planning
+from plate_jax import distributed, metrics, planner, planning
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
 from plate_jax.data.pipeline import Batch, PlanningSet, batches
 from plate_jax.models import make_model
 from plate_jax.reports.tables import training_table
 from plate_jax.steps import TrainState, create_train_states, eval_step, first_step, seed_keys, seeds_step, unstack
-from plate_jax.workdir import record_config
+from plate_jax.workdir import record_config, record_split, workdir_lock
 
 
 class TrainingDiverged(RuntimeError):
@@ -122,39 +125,115 @@ def seed_batches(config: ml_collections.ConfigDict, train: PlanningSet, epoch: i
         yield {key: np.stack([batch[key] for batch in seeds]) for key in seeds[0]}
 
 
+# config.train fields that must be at least 1 (batch_size: a positive multiple of the device count).
+AT_LEAST_ONE = ("num_epochs", "num_seeds", "eval_every", "log_every", "keep_checkpoints", "eval_batch_size")
+
+
+def check_train(train: ml_collections.ConfigDict, num_devices: int) -> None:
+    """Refuse config.train fields a run could not finish with, before any data is loaded."""
+    if train.batch_size < 1 or train.batch_size % num_devices:
+        raise ValueError(
+            f"config.train.batch_size must be a positive multiple of the device count ({num_devices}), "
+            f"got {train.batch_size}"
+        )
+    for name in AT_LEAST_ONE:
+        if train[name] < 1:
+            raise ValueError(f"config.train.{name} must be >= 1, got {train[name]}")
+
+
+def check_splits(data: Datasets, config: ml_collections.ConfigDict) -> None:
+    """Refuse a training set smaller than one batch and an empty validation or test set (naming the config.data
+    fields that decide it), before any training."""
+    if len(data.train) < config.train.batch_size:
+        raise ValueError(f"train.batch_size={config.train.batch_size} exceeds the {len(data.train)} training windows")
+    d = config.data
+    if d.source == "ur5":
+        causes = {
+            "val": f"config.data.ur5.num_val_demos={d.ur5.num_val_demos}; raise it",
+            "test": f"config.data.ur5.num_test_episodes={d.ur5.num_test_episodes}; raise it",
+        }
+    else:
+        causes = {
+            "val": f"config.data.val_fraction={d.val_fraction} holds out round(val_fraction * n) of each task's n "
+            "training videos, none here; raise it",
+            "test": {
+                "random": f"config.data.test_fraction={d.test_fraction} puts round(test_fraction * n) of each task's "
+                "n videos in test, none here; raise it",
+                "official": "the release's videos_val.csv (config.data.split='official') names no loaded video",
+                "file": f"config.data.test_file={d.test_file!r} names no loaded video; check it",
+            }.get(d.split, f"config.data.split={d.split!r}"),
+        }
+    for name, label in (("val", "validation"), ("test", "test")):
+        if not len(getattr(data, name)):
+            raise ValueError(
+                f"the {label} set has no planning windows: {causes[name]} (or, if its videos are too short for "
+                f"config.data.horizon={d.horizon}, lower that); nothing was trained"
+            )
+
+
+def divergence(config, train: PlanningSet, epoch: int, losses: list, last: int | None, directory: Path) -> str:
+    """TrainingDiverged's message: the first step of the epoch whose loss (of any seed) was non-finite, the videos
+    of its batch, and the last checkpoint (or that none exists). losses: each step's loss sum, [S] or scalar."""
+    finite_NxS = np.isfinite(np.stack([np.asarray(loss) for loss in losses]).reshape(len(losses), -1))
+    i, s = (int(x) for x in np.argwhere(~finite_NxS)[0])
+    order = batches(train, config.train.batch_size, seed=config.seed + s, epoch=epoch)  # its global batches
+    batch = next(batch for j, batch in enumerate(order) if j == i)
+    videos = ", ".join(sorted({train.video_names[v] for v in batch["video"]}))
+    seed = f" of seed {s}" if config.train.num_seeds > 1 else ""
+    saved = f"the last good checkpoint is step {last} in" if last is not None else "no checkpoint exists yet in"
+    return (
+        f"the training loss{seed} became non-finite in epoch {epoch + 1} at step {epoch * len(losses) + i + 1}, "
+        f"in a batch of the videos {videos}; {saved} {directory}"
+    )
+
+
+def _exclusive(train):
+    """`train` with its workdir created and held (workdir_lock) for the whole run, an exception's end included."""
+
+    @functools.wraps(train)
+    def locked(config: ml_collections.ConfigDict, workdir: str | Path, data: Datasets | None = None) -> dict:
+        Path(workdir).mkdir(parents=True, exist_ok=True)
+        with workdir_lock(Path(workdir)):
+            return train(config, workdir, data)
+
+    return locked
+
+
+@_exclusive
 def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, data: Datasets | None = None) -> dict:
     """Train, validate every eval_every epochs, keep checkpoints, write train_results.json for the best checkpoint.
 
     `data`: the datasets config.data describes, when the caller has loaded them already (else loaded here).
     Data-parallel over all devices of all processes (plate_jax.distributed); process 0 writes logs and results.
+    The workdir is locked for the run (workdir_lock); a config it could not finish is refused before any training.
     """
     workdir = Path(workdir)
-    workdir.mkdir(parents=True, exist_ok=True)
     primary = jax.process_index() == 0
+    mesh = distributed.data_mesh(config.train.num_devices)
+    check_train(config.train, mesh.size)
     load_start = time.perf_counter()
     if data is None:
         data = load_datasets(config.data)
         if primary:
             print(data.report)
     load_seconds = time.perf_counter() - load_start
-    if len(data.train) < config.train.batch_size:
-        raise ValueError(f"train.batch_size={config.train.batch_size} exceeds the {len(data.train)} training windows")
+    check_splits(data, config)
     record_config(config, workdir)
-    mesh = distributed.data_mesh(config.train.num_devices)
-    if config.train.batch_size % mesh.size:
-        raise ValueError(f"train.batch_size={config.train.batch_size} does not split over {mesh.size} devices")
+    planner.record(config, workdir, data)  # what plate_jax.load_planner needs
+    record_split(data, workdir)
 
     model = make_model(config, data.train.num_actions)
     _, dropout_keys = seed_keys(config)
     steps_per_epoch = len(data.train) // config.train.batch_size
     total_steps = steps_per_epoch * config.train.num_epochs
-    state = create_train_states(config, model, data.train.obs_shape, data.train.obs.dtype, total_steps)
+    state = create_train_states(
+        config, model, data.train.obs_shape, data.train.obs.dtype, total_steps, train_obs=data.train.obs
+    )
     state = distributed.replicate(mesh, state)
     checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
-    if checkpoints.latest_step() is not None:
-        state = checkpoints.restore("latest", state)
-        if primary:
-            print(f"resumed from step {first_step(state)} in {workdir / 'checkpoints'}")
+    state = checkpoints.resume(state)
+    if primary and checkpoints.latest_step() is not None:
+        print(f"resumed from step {first_step(state)} in {workdir / 'checkpoints'}")
     start_epoch = first_step(state) // steps_per_epoch
     log = _Log(workdir, first_step(state))
     # One global-batch step for every seed: the dropout key depends on the seed and the step only, so no result
@@ -165,11 +244,12 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
     progress = tqdm(total=total_steps, initial=int(start_epoch * steps_per_epoch), disable=not primary)
     try:
         for epoch in range(start_epoch, config.train.num_epochs):
-            epoch_sums, window = None, None
+            epoch_sums, window, losses = None, None, []
             for i, batch in enumerate(seed_batches(config, data.train, epoch)):
                 batch = distributed.global_batch(mesh, batch, seed_axis=config.train.num_seeds > 1)
                 state, sums = step_fn(state, batch, dropout_keys)
                 epoch_sums, window = _add(epoch_sums, sums), _add(window, sums)
+                losses.append(sums["loss"])
                 step = epoch * steps_per_epoch + i + 1
                 progress.update()
                 trained += config.train.batch_size
@@ -180,11 +260,8 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
                     window = None
             step = (epoch + 1) * steps_per_epoch
             if not np.isfinite(np.asarray(epoch_sums["loss"])).all():
-                last = checkpoints.latest_step()
-                raise TrainingDiverged(
-                    f"the training loss became non-finite in epoch {epoch + 1} (by step {step}); "
-                    f"the last good checkpoint is step {last} in {workdir / 'checkpoints'}"
-                )
+                last = checkpoints.latest_step()  # None before the first save
+                raise TrainingDiverged(divergence(config, data.train, epoch, losses, last, workdir / "checkpoints"))
             val = None
             if (epoch + 1) % config.train.eval_every == 0 or epoch + 1 == config.train.num_epochs:
                 val = validate_seeds(distributed.to_host(state), model, data.val, config.train.eval_batch_size)

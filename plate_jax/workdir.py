@@ -1,8 +1,15 @@
-"""A run's record of its config: WORKDIR/config.json, written by training and checked on resume and evaluation."""
+"""A run's workdir: the record of its config and its data split (WORKDIR/config.json and split.json, written by
+training and checked on resume and evaluation), and the lock a training holds on it (WORKDIR/.lock)."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
+import os
+import socket
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import jax
@@ -18,6 +25,33 @@ RESUMABLE = (
 )
 # What the checkpoint's shapes and meaning depend on: evaluation refuses a config that changes them.
 MODEL_FIELDS = ("model.", "data.horizon")
+
+
+class WorkdirBusy(RuntimeError):
+    """Another training run holds the workdir (workdir_lock)."""
+
+
+@contextlib.contextmanager
+def workdir_lock(workdir: Path) -> Iterator[None]:
+    """Hold WORKDIR/.lock, an exclusive flock recording its holder (process 0 only): a second run on the workdir
+    fails at once with WorkdirBusy. The kernel releases it when the holder exits, so a killed run's file blocks
+    nothing."""
+    if jax.process_index() != 0:
+        yield
+        return
+    with (workdir / ".lock").open("a+") as file:
+        try:
+            fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            file.seek(0)
+            holder = file.read().strip() or "a process that has not recorded itself yet"
+            raise WorkdirBusy(
+                f"{workdir} is in use by another training run ({holder}); wait for it to end or use another --workdir"
+            ) from None
+        file.truncate(0)
+        file.write(f"pid {os.getpid()} on host {socket.gethostname()}, started {time.strftime('%Y-%m-%d %H:%M:%S %Z')}")
+        file.flush()
+        yield
 
 
 def record_config(config: ml_collections.ConfigDict, workdir: Path) -> None:
@@ -39,6 +73,39 @@ def check_model(config: ml_collections.ConfigDict, workdir: Path) -> None:
     differ = differences(json.loads(path.read_text()), config, path, only=MODEL_FIELDS)
     if differ:
         raise ValueError("the config does not match the checkpoint's model: " + "; ".join(differ))
+
+
+def record_split(data, workdir: Path) -> None:
+    """Write split.json, the video names of train, validation and test (process 0); on resume, check them."""
+    path = workdir / "split.json"
+    if path.exists():
+        check_split(data, workdir)
+    elif jax.process_index() == 0:
+        path.write_text(json.dumps(split_record(data), indent=1) + "\n")
+
+
+def check_split(data, workdir: Path) -> None:
+    """The datasets hold the videos of the split the run in workdir was trained on, in the same parts."""
+    path = workdir / "split.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found: {workdir} records no data split (train first with train.py)")
+    saved, current = json.loads(path.read_text()), split_record(data)
+    changes = []
+    for part in ("train", "val", "test"):
+        added, missing = set(current[part]) - set(saved[part]), set(saved[part]) - set(current[part])
+        changes += [f"{part} gains {len(added)} videos ({', '.join(sorted(added)[:3])})"] if added else []
+        changes += [f"{part} loses {len(missing)} videos ({', '.join(sorted(missing)[:3])})"] if missing else []
+    if changes:
+        raise ValueError(
+            f"the data does not give the split {path} records: {'; '.join(changes)}. Evaluate with the data config "
+            "of training (config.data: split, split_seed, fractions, files, features) and its feature files"
+        )
+
+
+def split_record(data) -> dict[str, list[str]]:
+    """The sorted names of the videos each part's windows come from."""
+    parts = {part: getattr(data, part) for part in ("train", "val", "test")}
+    return {part: sorted({windows.video_names[i] for i in windows.video.tolist()}) for part, windows in parts.items()}
 
 
 def differences(

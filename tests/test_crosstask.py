@@ -176,10 +176,11 @@ def test_feature_file_with_python_objects_is_rejected(tmp_path):
         crosstask.load_release(tmp_path)
 
 
-def test_feature_dimension_mismatch_is_an_error(tmp_path):
+@pytest.mark.parametrize("odd", ["vidA", "vidB"])  # vidA is listed first: the majority's width still wins
+def test_feature_width_mismatch_names_the_odd_file_out(tmp_path, odd):
     write_release(tmp_path)
-    np.save(tmp_path / "crosstask_features" / "vidB.npy", np.zeros((12, 5), np.float32))
-    with pytest.raises(ReleaseFormatError, match=r"vidB.npy: features have dimension 5, expected 3"):
+    np.save(tmp_path / "crosstask_features" / f"{odd}.npy", np.zeros((12, 5), np.float32))
+    with pytest.raises(ReleaseFormatError, match=rf"1 feature files have a width other than the 3 .*{odd}.npy \(5\)$"):
         crosstask.load_release(tmp_path)
 
 
@@ -189,6 +190,27 @@ def test_missing_release_and_features_are_clear_errors(tmp_path):
     write_release(tmp_path)
     with pytest.raises(FileNotFoundError, match=r"features directory .*nowhere does not exist"):
         crosstask.load_release(tmp_path, features_dir=tmp_path / "nowhere")
+
+
+def test_empty_annotations_or_features_folders_are_clear_errors_with_the_report(tmp_path):
+    write_release(tmp_path)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match=r"(?s)no video of .* has a readable feature file in .*empty.*"
+                       r"skipped +7 +video without features"):  # fmt: skip
+        crosstask.load_release(tmp_path, features_dir=tmp_path / "empty")
+    for path in (tmp_path / "crosstask_release" / "annotations").iterdir():
+        path.unlink()
+    with pytest.raises(FileNotFoundError, match=r"(?s)no annotated video in .*annotations.*video without annotations"):
+        crosstask.load_release(tmp_path)
+
+
+def test_float64_features_that_overflow_float32_are_skipped(tmp_path):
+    write_release(tmp_path)
+    np.save(tmp_path / "crosstask_features" / "vidB.npy", np.full((12, 3), 1e39))  # finite in float64 only
+    release = crosstask.load_release(tmp_path)
+    windows = build_windows(release, ["vidA", "vidB"], horizon=2)
+    assert windows.report.skipped["video with non-finite features"] == ["vidB"]
+    assert np.isfinite(windows.obs).all() and set(windows.video.tolist()) == {release.video_index()["vidA"]}
 
 
 def test_release_dir_itself_is_accepted_as_root(tmp_path):
@@ -203,11 +225,21 @@ def test_splits_are_disjoint_and_deterministic(release):
     one = splits.make_split(release, "random", seed=3, test_fraction=0.5, val_fraction=0.4)
     assert one == splits.make_split(release, "random", seed=3, test_fraction=0.5, val_fraction=0.4)
     assert set(one.train) | set(one.val) | set(one.test) == {v.vid for v in release.videos}
-    # per task: Make tea has vidA, vidB, vidG -> round(1.5) = 2 test; Make coffee has vidC, vidH -> 1 test
-    tasks = {v.vid: v.task for v in release.videos}
-    assert sorted(tasks[v] for v in one.test) == [0, 0, 1]
+    # drawn over the annotated videos, features or not: Make tea has vidA, vidB, vidG -> round(1.5) = 2 test
+    assert dict(release.annotated) == {"vidA": 0, "vidB": 0, "vidC": 1, "vidF": 1, "vidG": 0, "vidH": 1, "vidI": 1}
+    assert sum(dict(release.annotated)[v] == 0 for v in one.test) == 2
     with pytest.raises(AssertionError, match="videos in both train and test"):
         splits.Split(("vidA", "vidB"), (), ("vidB",))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_missing_feature_file_moves_no_other_video_between_splits(tmp_path, seed):
+    write_release(tmp_path)
+    full = splits.make_split(crosstask.load_release(tmp_path), seed=seed, test_fraction=0.4, val_fraction=0.4)
+    (tmp_path / "crosstask_features" / "vidB.npy").unlink()
+    fewer = splits.make_split(crosstask.load_release(tmp_path), seed=seed, test_fraction=0.4, val_fraction=0.4)
+    for part in ("train", "val", "test"):
+        assert getattr(fewer, part) == tuple(v for v in getattr(full, part) if v != "vidB")
 
 
 def test_split_files_in_both_published_formats(release, tmp_path):

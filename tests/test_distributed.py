@@ -40,7 +40,7 @@ def free_port() -> int:
 def train_two_processes(workdir, cache_dir, **overrides):
     """train.py in 2 processes of 1 CPU device each, joined through the standard environment variables."""
     flags = {**TINY, "data.cache_dir": cache_dir, **overrides}
-    command = [sys.executable, "train.py", "--config", "configs/synthetic_t3.py", "--workdir", str(workdir)]
+    command = [sys.executable, "train.py", "--config", "configs/synthetic_t3.py:plain", "--workdir", str(workdir)]
     command += [f"--config.{key}={value}" for key, value in flags.items()]
     address = f"127.0.0.1:{free_port()}"
     logs = [Path(workdir).with_name(f"{Path(workdir).name}.process{rank}.log") for rank in range(2)]

@@ -9,6 +9,8 @@ import pytest
 from tiny import assert_matches_golden, tiny_config
 
 from plate_jax import evaluation, training
+from plate_jax.data import load_datasets
+from plate_jax.workdir import split_record
 
 ROOT = Path(__file__).resolve().parents[1]
 EVAL = {
@@ -84,6 +86,24 @@ def test_a_config_that_does_not_match_the_checkpoint_is_refused(evaluated):
         evaluation.evaluate(other, workdir)
 
 
+def test_a_data_config_that_changes_the_recorded_split_is_refused(evaluated):
+    config, workdir, _, _ = evaluated
+    recorded = json.loads((workdir / "split.json").read_text())
+    assert recorded == split_record(load_datasets(config.data))
+    with pytest.raises(ValueError, match=r"does not give the split .*split.json records: train gains \d+ videos"):
+        evaluation.evaluate(tiny_config(config.data.cache_dir, **EVAL, **{"data.split_seed": 7}), workdir)
+
+
+def test_another_checkpoint_has_its_own_results_files(evaluated):
+    config, workdir, _, results = evaluated
+    step = json.loads((workdir / "metrics.jsonl").read_text().splitlines()[-1])["step"]  # the latest
+    other = evaluation.evaluate(config, workdir, checkpoint=step)
+    assert other["checkpoint"] == {**results["checkpoint"], "which": step, "step": step}
+    assert json.loads((workdir / f"results_step{step}.json").read_text()) == json.loads(json.dumps(other))
+    assert (workdir / f"results_step{step}.md").exists() and (workdir / "figures" / f"plans_step{step}.png").exists()
+    assert json.loads((workdir / "results.json").read_text()) == json.loads(json.dumps(results))  # best's, kept
+
+
 def test_missing_checkpoints_and_workdirs_are_clear_errors(evaluated, tmp_path):
     config, workdir, _, _ = evaluated
     with pytest.raises(FileNotFoundError, match=r"no 7 checkpoint .*steps kept: \["):
@@ -107,3 +127,14 @@ def test_several_seeds_give_seed_means_a_per_seed_table_and_an_ensemble(cache_di
     assert {"PlaTe, ensemble of 2, greedy", "PlaTe, ensemble of 2, beam 3 + prior"} <= set(rows)
     assert "DDN, greedy" in results["seeds"]  # DDN was trained with the same seeds
     assert "| PlaTe, greedy | " in (tmp_path / "results.md").read_text().split("Each seed's test SR")[1]
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("eval.beam_sizes", (0,), r"config.eval.beam_sizes: beam_size must be an int >= 1, got 0"),
+    ("eval.beam_sizes", (), r"config.eval.beam_sizes must list at least one"),
+    ("eval.max_discrepancies", (1.0, -0.5), r"config.eval.max_discrepancies: max_discrepancy must be .* got -0.5"),
+    ("eval.prior_weights", (-1.0,), r"config.eval.prior_weights must be numbers >= 0"),
+])  # fmt: skip
+def test_bad_search_settings_are_refused_before_any_work(cache_dir, tmp_path, field, value, message):
+    with pytest.raises(ValueError, match=message):
+        evaluation.evaluate(tiny_config(cache_dir, **{field: value}), tmp_path)  # an empty workdir: refused first

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from plate_jax.models import EncoderConfig, PlanningTransformer
-from plate_jax.models.encoders import StateEncoder
+from plate_jax.models.encoders import StateEncoder, fit_whitening, make_encoder
 from plate_jax.models.plate import init_cache
 
 MODEL = PlanningTransformer(num_actions=7, max_len=4, d_model=32, num_layers=2, num_heads=4, mlp_dim=64, dropout=0.0)
@@ -75,6 +75,40 @@ def test_state_encoder_is_a_layer_norm_and_dense_on_the_concatenated_pair():
     s = np.where(h > 0, h, 0.01 * h) @ p["Dense_0"]["kernel"] + p["Dense_0"]["bias"]
     expected = (s - s.mean(-1, keepdims=True)) / np.sqrt(s.var(-1, keepdims=True) + 1e-6)
     np.testing.assert_allclose(encoder.apply({"params": params}, obs, goal), expected, atol=1e-4)
+
+
+def test_whitening_gives_the_top_principal_components_with_unit_variance():
+    rng = np.random.default_rng(0)
+    directions = np.linalg.qr(rng.standard_normal((6, 6)))[0]  # orthonormal columns, variances 25, 4, 1, 0.01 ...
+    x = (rng.standard_normal((4000, 6)) * [5, 2, 1, 0.1, 0.1, 0.1]) @ directions.T + 3
+    fitted = fit_whitening(x.astype(np.float32), 3)
+    z = (x - fitted["whitening_mean"]) @ fitted["whitening_basis"]
+    np.testing.assert_allclose(np.cov(z.T, bias=True), np.eye(3), atol=1e-4)
+    basis = fitted["whitening_basis"]
+    cosines = np.abs(basis.T @ directions[:, :3]) / np.linalg.norm(basis, axis=0)
+    np.testing.assert_allclose(np.diag(cosines), 1, atol=1e-3)  # the three directions of most variance, in order
+    with pytest.raises(ValueError, match=r"whiten=7 must lie in 1..6"):
+        fit_whitening(x, 7)
+
+
+def test_the_whitened_encoder_projects_then_scales_and_the_projection_gets_no_gradient():
+    encoder = StateEncoder(hidden=6, state_dim=4, whiten=3)
+    obs, goal = jax.random.normal(jax.random.key(0), (2, 3, 5)), jax.random.normal(jax.random.key(1), (2, 5))
+    params = encoder.init(jax.random.key(2), obs, goal)["params"]
+    assert params["whitening_basis"].shape == (5, 3) and params["input_scale"].shape == (3,)
+    params = {**params, **fit_whitening(np.asarray(jax.random.normal(jax.random.key(3), (50, 5))), 3)}
+    p = jax.tree.map(np.asarray, params)
+    project = lambda x: (np.asarray(x) - p["whitening_mean"]) @ p["whitening_basis"] * p["input_scale"]  # noqa: E731
+    h = project(obs) @ p["obs_kernel"] + (project(goal) @ p["goal_kernel"])[:, None] + p["bias"]
+    s = np.where(h > 0, h, 0.01 * h) @ p["Dense_0"]["kernel"] + p["Dense_0"]["bias"]
+    expected = (s - s.mean(-1, keepdims=True)) / np.sqrt(s.var(-1, keepdims=True) + 1e-6)
+    np.testing.assert_allclose(encoder.apply({"params": params}, obs, goal), expected, atol=1e-4)
+    grads = jax.grad(lambda q: encoder.apply({"params": q}, obs, goal).sum())(params)
+    assert not np.any(grads["whitening_basis"]) and not np.any(grads["whitening_mean"])
+    capped = StateEncoder(hidden=6, state_dim=4, whiten=99).init(jax.random.key(2), obs, goal)["params"]
+    assert capped["whitening_basis"].shape == (5, 5)  # at most the observation's width
+    with pytest.raises(ValueError, match="whiten applies to feature vectors"):
+        make_encoder(EncoderConfig(kind="conv", whiten=3))
 
 
 def test_image_encoder():

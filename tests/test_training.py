@@ -93,7 +93,7 @@ def test_sigkill_during_a_save_resumes_from_the_last_complete_checkpoint(tiny_ru
         sys.executable,
         "train.py",
         "--config",
-        "configs/synthetic_t3.py",
+        "configs/synthetic_t3.py:plain",
         "--workdir",
         str(tmp_path),
         *overrides,

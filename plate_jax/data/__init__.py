@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 from pathlib import Path
 
 from plate_jax.data import crosstask, splits, synthetic, ur5
@@ -20,32 +21,45 @@ class Datasets:
     report: LoadReport
 
 
-CROSSTASK_HELP = (
-    "the CrossTask configs need --config.data.root=DATA_ROOT, a folder holding crosstask_release/ and "
-    "crosstask_features/ as CrossTask's zips unpack (https://github.com/DmZhukov/CrossTask). Without a download, "
-    "run the built-in world instead: python train.py --config configs/synthetic_t3.py --workdir DIR"
+CROSSTASK_RELEASE = (
+    "DATA_ROOT, a folder holding crosstask_release/ as CrossTask's crosstask_release.zip unpacks "
+    "(https://github.com/DmZhukov/CrossTask)"
 )
+CROSSTASK_HELP = (
+    f"the CrossTask configs need --config.data.root=DATA_ROOT: {CROSSTASK_RELEASE}, and crosstask_features/ beside "
+    "it (crosstask_features.zip). Without a download, run the built-in world instead: "
+    "python train.py --config configs/synthetic_t3.py --workdir DIR"
+)
+REAL_ANNOTATIONS_HELP = (
+    f"the real-annotation configs need --config.data.root=DATA_ROOT: {CROSSTASK_RELEASE}; its features are generated. "
+    "Without it, run the built-in world instead: python train.py --config configs/synthetic_t3.py --workdir DIR"
+)
+SOURCES = ("crosstask", "synthetic", "real_annotations", "ur5")
 
 
 def load_datasets(data_config) -> Datasets:
     """The planning sets a `config.data` block describes: source crosstask (a release on disk), synthetic (a
-    generated world, or generated features on the real annotations of its `annotations`) or ur5 (the simulator)."""
+    generated world), real_annotations (a release's annotations with generated features) or ur5 (the simulator)."""
     if data_config.source == "ur5":
         return Datasets(*ur5.load(data_config))
+    if data_config.source not in SOURCES:
+        raise ValueError(f"config.data.source must be one of {SOURCES}, got {data_config.source!r}")
     features_dir = data_config.features_dir or None
-    if data_config.source == "synthetic" and data_config.annotations:
-        root = Path(data_config.annotations)
-        features_dir = generated_features(
-            root, synthetic.FeatureConfig(**data_config.features), Path(data_config.cache_dir)
-        )
-    elif data_config.source == "synthetic":
+    if data_config.source == "synthetic":
         root = synthetic_world(data_config)
-    elif data_config.source == "crosstask":
-        if not data_config.root:
-            raise ValueError(CROSSTASK_HELP)
-        root = Path(data_config.root)
     else:
-        raise ValueError(f"config.data.source must be 'crosstask', 'synthetic' or 'ur5', got {data_config.source!r}")
+        help_text = CROSSTASK_HELP if data_config.source == "crosstask" else REAL_ANNOTATIONS_HELP
+        if not data_config.root:
+            raise ValueError(help_text)
+        root = Path(data_config.root)
+        try:
+            crosstask.release_dir(root)  # named before any feature is generated
+        except FileNotFoundError as error:
+            raise FileNotFoundError(f"{error}. {help_text}") from None
+    if data_config.source == "real_annotations":
+        features_dir = generated_features(
+            root, synthetic.FeatureConfig(**data_config.features), cache_root(data_config.cache_dir)
+        )
     release = crosstask.load_release(root, features_dir=features_dir, vocabulary=data_config.vocabulary)
     split = splits.make_split(
         release,
@@ -73,12 +87,18 @@ def load_datasets(data_config) -> Datasets:
     return Datasets(**sets, report=report)
 
 
+def cache_root(cache_dir: str = "") -> Path:
+    """Where generated worlds and features are cached: `cache_dir` when given, else $PLATE_JAX_CACHE, else
+    ~/.cache/plate-jax; one place whatever the current directory."""
+    return Path(cache_dir or os.environ.get("PLATE_JAX_CACHE") or Path.home() / ".cache" / "plate-jax").expanduser()
+
+
 def synthetic_world(data_config) -> Path:
     """The world a config.data block's `world` and `features` describe, generated into its cache_dir on first use."""
     world = synthetic.WorldConfig(**data_config.world)
     features = synthetic.FeatureConfig(**data_config.features)
     key = json.dumps([dataclasses.asdict(world), dataclasses.asdict(features)], sort_keys=True)
-    root = Path(data_config.cache_dir) / f"synthetic-{hashlib.sha256(key.encode()).hexdigest()[:12]}"
+    root = cache_root(data_config.cache_dir) / f"synthetic-{hashlib.sha256(key.encode()).hexdigest()[:12]}"
     if not root.exists():
         print(f"generating the synthetic world into {root} (first use)")
         synthetic.generate_world(root, world, features)

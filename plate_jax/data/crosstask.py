@@ -18,6 +18,7 @@ Real messiness is skipped and counted in a LoadReport; malformed input raises Re
 
 from __future__ import annotations
 
+import collections
 import csv
 import dataclasses
 import math
@@ -64,6 +65,7 @@ class Release:
     official_test: frozenset[str]  # vids listed in videos_val.csv
     feature_dim: int | None
     report: LoadReport
+    annotated: tuple[tuple[str, int], ...]  # (vid, task) of every annotated video, features loaded or not
 
     def video_index(self) -> dict[str, int]:
         return {video.vid: i for i, video in enumerate(self.videos)}
@@ -124,7 +126,8 @@ def read_annotations(root: str | Path, *, vocabulary: str = "merged") -> Release
         f"{len(action_names)} actions ({vocabulary}), {len(videos)} annotated videos"
     )
     official_test = frozenset(vid for _, vid in official)
-    return Release(rdir, vocabulary, tasks, action_names, tuple(videos), official_test, None, report)
+    annotated = tuple((video.vid, video.task) for video in videos)
+    return Release(rdir, vocabulary, tasks, action_names, tuple(videos), official_test, None, report, annotated)
 
 
 def load_release(root: str | Path, *, features_dir: str | Path | None = None, vocabulary: str = "merged") -> Release:
@@ -138,24 +141,41 @@ def load_release(root: str | Path, *, features_dir: str | Path | None = None, vo
     if not features_dir.is_dir():
         raise FileNotFoundError(f"features directory {features_dir} does not exist (expected <vid>.npy files)")
     report = annotations.report
-    videos, feature_dim = [], None
+    if not annotations.videos:
+        raise FileNotFoundError(
+            f"no annotated video in {annotations.root / 'annotations'} (expected TASK_VID.csv files for the videos "
+            f"of videos.csv):\n{report}"
+        )
+    shapes = {}
     for video in annotations.videos:
         path = features_dir / f"{video.vid}.npy"
         if not path.is_file():
             report.skip("video without features", video.vid)
-            continue
-        shape = _feature_shape(path)
-        if shape is None:
+        elif (shape := _feature_shape(path)) is None:
             report.skip("unreadable feature file", video.vid)
-            continue
-        num_seconds, dim = shape
-        if feature_dim is None:
-            feature_dim = dim
-        elif dim != feature_dim:
-            raise ReleaseFormatError(f"{path}: features have dimension {dim}, expected {feature_dim} like the others")
-        if num_seconds == 0:
+        elif shape[0] == 0:
             report.skip("empty feature file", video.vid)
+        else:
+            shapes[video.vid] = shape
+    if not shapes:
+        raise FileNotFoundError(
+            f"no video of {annotations.root} has a readable feature file in {features_dir} "
+            f"(expected <vid>.npy files):\n{report}"
+        )
+    widths = collections.Counter(dim for _, dim in shapes.values())
+    feature_dim = widths.most_common(1)[0][0]
+    odd = [f"{features_dir / vid}.npy ({dim})" for vid, (_, dim) in shapes.items() if dim != feature_dim]
+    if odd:
+        raise ReleaseFormatError(
+            f"{len(odd)} feature files have a width other than the {feature_dim} of the other {widths[feature_dim]}: "
+            + ", ".join(odd[:5])
+            + (" ..." if len(odd) > 5 else "")
+        )
+    videos = []
+    for video in annotations.videos:
+        if video.vid not in shapes:
             continue
+        num_seconds = shapes[video.vid][0]
         keep = video.starts < num_seconds
         for line in np.flatnonzero(~keep):
             report.skip("segment past the end of the video", f"{video.vid} segment {line + 1}")
@@ -165,7 +185,7 @@ def load_release(root: str | Path, *, features_dir: str | Path | None = None, vo
                 actions=video.actions[keep],
                 starts=video.starts[keep],
                 ends=np.minimum(video.ends[keep], num_seconds),
-                features=path,
+                features=features_dir / f"{video.vid}.npy",
                 num_seconds=num_seconds,
             )
         )

@@ -53,12 +53,14 @@ def make_split(
     file: test (and, if given, train) from published split files, JSON [{vid, task, ...}] or CSV `task,vid`;
         without a train file, train is every other video.
     Validation is `val_fraction` of each task's training videos, drawn with `seed`; model selection uses it, never test.
+    Both random draws are over the release's annotated videos (Release.annotated), then kept to those with features:
+    a video whose feature file is missing leaves its part, and no other video moves.
     """
     report = LoadReport()
     available = {video.vid for video in release.videos}
     if protocol == "random":
-        test = _per_task_sample(release, available, test_fraction, seed)
-        train = available - test
+        test = _per_task_sample(release, set(dict(release.annotated)), test_fraction, seed)
+        train = set(dict(release.annotated)) - test
     elif protocol == "official":
         test = release.official_test & available
         train = available - test
@@ -73,7 +75,8 @@ def make_split(
         raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
     val = _per_task_sample(release, train, val_fraction, seed + 1)
     order = release.video_index()
-    split = Split(*(tuple(sorted(ids, key=order.__getitem__)) for ids in (train - val, val, test)), report)
+    parts = ((train - val) & available, val & available, test & available)
+    split = Split(*(tuple(sorted(ids, key=order.__getitem__)) for ids in parts), report)
     report.kept.append(
         f"split {protocol}: {len(split.train)} train, {len(split.val)} validation, {len(split.test)} test videos"
     )
@@ -81,13 +84,13 @@ def make_split(
 
 
 def _per_task_sample(release: Release, ids: set[str], fraction: float, seed: int) -> set[str]:
-    """round(fraction * n) of each task's videos among `ids`, drawn with `seed`."""
+    """round(fraction * n) of each task's annotated videos among `ids`, drawn with `seed`."""
     if not 0 <= fraction < 1:
         raise ValueError(f"split fractions must lie in [0, 1), got {fraction}")
     rng = np.random.default_rng(seed)
     chosen: set[str] = set()
     for t in range(len(release.tasks)):
-        members = sorted(v.vid for v in release.videos if v.task == t and v.vid in ids)
+        members = sorted(vid for vid, task in release.annotated if task == t and vid in ids)
         count = round(fraction * len(members))
         chosen.update(members[i] for i in rng.permutation(len(members))[:count])
     return chosen

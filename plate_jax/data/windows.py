@@ -19,7 +19,7 @@ def build_windows(
 
     o_t is the mean of the feature rows whose second's midpoint lies in [start_t - delta/2, start_t + delta/2), and
     o_{T+1} = o_g the same around the end of step T; windows are clamped to the video and hold at least one row.
-    Videos with fewer than `horizon` steps, or whose needed rows are not finite, are skipped and counted.
+    Videos with fewer than `horizon` steps, or whose needed rows are not finite as float32, are skipped and counted.
     jitter: offsets in seconds; each gives a view of every window with every observation's centre shifted by it
     (PlanningSet.views, for training: pipeline.batches draws each observation from a random view).
     """
@@ -38,15 +38,18 @@ def build_windows(
         if num_windows < 1:
             report.skip(f"video with fewer than T={horizon} steps", vid)
             continue
-        observations = [_step_observations(video, delta, shift) for shift in (0.0, *jitter)]
-        if not all(np.isfinite(starts).all() and np.isfinite(ends).all() for starts, ends in observations):
+        steps_WxT = np.arange(num_windows)[:, None] + np.arange(horizon)
+        with np.errstate(over="ignore"):  # float32 before the check: a float64 1e39 is finite, and inf once cast
+            windows = [
+                np.concatenate([starts[steps_WxT], ends[steps_WxT[:, -1:]]], 1).astype(np.float32)
+                for starts, ends in (_step_observations(video, delta, shift) for shift in (0.0, *jitter))
+            ]
+        if not all(np.isfinite(w).all() for w in windows):
             report.skip("video with non-finite features", vid)
             continue
-        steps_WxT = np.arange(num_windows)[:, None] + np.arange(horizon)
-        windows = [np.concatenate([starts[steps_WxT], ends[steps_WxT[:, -1:]]], 1) for starts, ends in observations]
-        obs.append(windows[0].astype(np.float32))
+        obs.append(windows[0])
         if jitter:
-            views.append(np.stack(windows[1:], 1).astype(np.float32))
+            views.append(np.stack(windows[1:], 1))
         actions.append(np.asarray(video.actions, np.int32)[steps_WxT])
         task += [video.task] * num_windows
         video_ids += [index[vid]] * num_windows

@@ -11,35 +11,57 @@ from pathlib import Path
 
 import ml_collections
 
+from plate_jax import planning
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
 from plate_jax.evaluation import feature_worlds, reaching
 from plate_jax.models import Trained, make_model
 from plate_jax.steps import TrainState, create_train_states, first_step, unstack
 from plate_jax.training import train_and_evaluate
-from plate_jax.workdir import check_model
+from plate_jax.workdir import check_model, check_split
 
 
 def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint: str | int = "best") -> dict:
-    """Table I or II for the run in workdir at `checkpoint` ('best', 'latest' or a step): results.json's content."""
+    """Table I or II for the run in workdir at `checkpoint` ('best', 'latest' or a step), on the split it was trained
+    on: results.json's content (another checkpoint's file is named by reports.checkpoint_suffix)."""
     workdir = Path(workdir)
+    check_eval(config.eval)
     check_model(config, workdir)  # before the data load, which can take a minute
     data = load_datasets(config.data)
     print(data.report)
     model = make_model(config, data.train.num_actions)
     state = restore(config, model, data, workdir, checkpoint)
+    check_split(data, workdir)
     plate = trained(model, state)
     ddn = trained_ddn(config, workdir / "ddn", data) if config.eval.ddn else None
     if config.data.source == "ur5":
-        return reaching.run(config, workdir, data, plate, ddn)
+        return reaching.run(config, workdir, data, plate, ddn, checkpoint)
     return feature_worlds.run(config, workdir, data, plate, ddn, checkpoint)
+
+
+def check_eval(e: ml_collections.ConfigDict) -> None:
+    """The search settings config.eval sweeps, checked before any work: a ValueError naming the field."""
+    if not e.beam_sizes:
+        raise ValueError("config.eval.beam_sizes must list at least one beam size")
+    for beam_size in e.beam_sizes:
+        try:
+            planning.check_search(horizon=1, beam_size=beam_size)
+        except ValueError as error:
+            raise ValueError(f"config.eval.beam_sizes: {error}") from None
+    for bound in e.max_discrepancies:
+        try:
+            planning.check_search(horizon=1, beam_size=1, max_discrepancy=bound)
+        except ValueError as error:
+            raise ValueError(f"config.eval.max_discrepancies: {error}") from None
+    if any(not weight >= 0 for weight in e.prior_weights):
+        raise ValueError(f"config.eval.prior_weights must be numbers >= 0, got {tuple(e.prior_weights)}")
 
 
 def restore(config, model, data: Datasets, workdir: Path, checkpoint: str | int) -> TrainState:
     """The train states ([S, ...] for several seeds) of `checkpoint` ('best', 'latest' or a step) in workdir."""
     check_model(config, workdir)
     target = create_train_states(config, model, data.train.obs_shape, data.train.obs.dtype)
-    checkpoints = Checkpoints(workdir / "checkpoints", keep=config.train.keep_checkpoints)
+    checkpoints = Checkpoints(workdir / "checkpoints", reader=True)
     try:
         return checkpoints.restore(checkpoint, target)
     finally:

@@ -138,9 +138,9 @@ def run(
         results["readouts"] = readouts
     if num_seeds > 1:
         results["seeds"] = seed_rows(plans, test.actions, config.seed, e.level)
-    tables.write(workdir, results, tables.table_i(results))
+    tables.write(workdir, results, tables.table_i(results), checkpoint)
     shown = plans[headline] if num_seeds == 1 else plans[headline][0]
-    figures.write_all(workdir, test, shown, headline, e.num_examples)
+    figures.write_all(workdir, test, shown, headline, e.num_examples, checkpoint)
     return results
 
 

@@ -17,7 +17,14 @@ from plate_jax.readouts import fit_mlp, fit_ridge
 from plate_jax.reports import figures, tables
 
 
-def run(config: ml_collections.ConfigDict, workdir: Path, data: Datasets, plate: Trained, ddn: Trained | None) -> dict:
+def run(
+    config: ml_collections.ConfigDict,
+    workdir: Path,
+    data: Datasets,
+    plate: Trained,
+    ddn: Trained | None,
+    checkpoint: str | int,
+) -> dict:
     """Table II for PlaTe and DDN (or None): results.json's content, written with results.md and the figures. With
     several seeds, a PlaTe or DDN row is the seeds' mean success on each episode."""
     e, horizon, train = config.eval, config.data.horizon, data.train
@@ -77,7 +84,9 @@ def run(config: ml_collections.ConfigDict, workdir: Path, data: Datasets, plate:
         "level": e.level,
         "methods": list(rows.values()),
     }
-    tables.write(workdir, results, tables.table_ii(results))
+    tables.write(workdir, results, tables.table_ii(results), checkpoint)
     episodes, appearances, positions = shown["training"]
-    figures.write_reaching(workdir, episodes, appearances, positions, setup.image_size, e.num_examples)
+    figures.write_reaching(
+        workdir, episodes, appearances, positions, setup.image_size, e.num_examples, checkpoint
+    )
     return results

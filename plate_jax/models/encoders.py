@@ -8,6 +8,7 @@ import dataclasses
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 @dataclasses.dataclass(frozen=True)
@@ -17,13 +18,20 @@ class EncoderConfig:
     kind: str = "mlp"  # mlp for feature vectors, conv for uint8 images
     hidden: int = 64
     state_dim: int = 32
+    whiten: int = 0  # mlp: each observation projected on the top `whiten` principal directions of the training
+    #                  observations (at most its width), whitened (fit_whitening), in place of the layer norm; 0: off
 
 
 class StateEncoder(nn.Module):
-    """f(o_t, o_g) for feature vectors: LayerNorm each, Dense(hidden) on concat(o_t, o_g), LeakyReLU, Dense(state_dim).
+    """f(o_t, o_g) for feature vectors: standardise each, Dense(hidden) on concat(o_t, o_g), LeakyReLU, then
+    Dense(state_dim).
 
-    The layer norm (one learned per-feature scale and offset, shared by o_t and o_g) puts features of any scale
-    (3200-d CrossTask vectors, generated worlds) in the same regime; the paper does not say how it scaled its inputs.
+    Standardising is a layer norm, or with `whiten` = K a fixed projection on the training observations' top K
+    principal directions, each scaled to unit variance (WHITENING, set by fit_whitening and never trained). Either way
+    one learned per-input scale and offset follows, shared by o_t and o_g. The layer norm puts features of any scale
+    (3200-d CrossTask vectors, generated worlds) in the same regime; whitening also takes out the few directions of
+    large variance that gradient descent would otherwise spend itself on (per-video looks, in real and generated
+    features alike). The paper does not say how it scaled its inputs.
     Computed as the same function, faster: the first layer is W_o o_t + W_g o_g, so the goal's term is computed once
     per sequence rather than once per observation, and the scale and offset are folded into W_o and W_g, so their
     gradients need no backward pass over the [rows, O] inputs. Each half of the kernel is initialised as its half of
@@ -32,20 +40,46 @@ class StateEncoder(nn.Module):
 
     hidden: int = 64
     state_dim: int = 32
+    whiten: int = 0
 
     @nn.compact
     def __call__(self, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
         """States [B, N, S] of the N observations of each sequence, all with that sequence's goal."""
-        o, f = obs_BxNxO.shape[-1], self.hidden
+        k = min(self.whiten, obs_BxNxO.shape[-1])  # at most the observation's width
+        if k:
+            mean_O = self.param(WHITENING[0], nn.initializers.zeros, (obs_BxNxO.shape[-1],))
+            basis_OxK = self.param(WHITENING[1], nn.initializers.zeros, (obs_BxNxO.shape[-1], k))
+            mean_O, basis_OxK = jax.lax.stop_gradient(mean_O), jax.lax.stop_gradient(basis_OxK)
+            standardise = lambda x: (x.astype(jnp.float32) - mean_O) @ basis_OxK  # noqa: E731
+        else:
+            standardise = lambda x: nn.LayerNorm(use_scale=False, use_bias=False)(x.astype(jnp.float32))  # noqa: E731
+        o, f = k or obs_BxNxO.shape[-1], self.hidden
         half = nn.initializers.variance_scaling(0.5, "fan_in", "truncated_normal")  # lecun_normal over 2 O inputs
         scale_O = self.param("input_scale", nn.initializers.ones, (o,))
         offset_O = self.param("input_offset", nn.initializers.zeros, (o,))
         obs_OxF, goal_OxF = self.param("obs_kernel", half, (o, f)), self.param("goal_kernel", half, (o, f))
         bias_F = self.param("bias", nn.initializers.zeros, (f,)) + offset_O @ (obs_OxF + goal_OxF)
-        standardise = lambda x: nn.LayerNorm(use_scale=False, use_bias=False)(x.astype(jnp.float32))  # noqa: E731
         h_BxNxF = standardise(obs_BxNxO) @ (scale_O[:, None] * obs_OxF)
         goal_BxF = standardise(goal_BxO) @ (scale_O[:, None] * goal_OxF)
         return unit_scale(nn.Dense(self.state_dim)(nn.leaky_relu(h_BxNxF + goal_BxF[:, None] + bias_F)))
+
+
+WHITENING = ("whitening_mean", "whitening_basis")  # StateEncoder's fixed parameters: fit, never trained or decayed
+
+
+def fit_whitening(obs_RxO: np.ndarray, k: int) -> dict[str, np.ndarray]:
+    """The mean [O] and the whitening basis [O, K] of R observations: x -> (x - mean) @ basis has the top K principal
+    components of the observations, each with unit variance over them."""
+    if not 0 < k <= min(obs_RxO.shape):
+        raise ValueError(f"config.model.encoder.whiten={k} must lie in 1..{min(obs_RxO.shape)} (observations, width)")
+    mean_O = obs_RxO.mean(0, dtype=np.float64)
+    centred_RxO = (obs_RxO - mean_O).astype(np.float32)
+    covariance_OxO = (centred_RxO.T @ centred_RxO).astype(np.float64) / len(obs_RxO)
+    variance_O, directions_OxO = np.linalg.eigh(covariance_OxO)  # ascending
+    top = np.arange(len(variance_O) - 1, len(variance_O) - 1 - k, -1)
+    basis_OxK = directions_OxO[:, top] / np.sqrt(np.maximum(variance_O[top], 1e-12))
+    basis_OxK *= np.where(basis_OxK[np.abs(basis_OxK).argmax(0), np.arange(k)] < 0, -1.0, 1.0)  # a fixed sign
+    return {WHITENING[0]: mean_O.astype(np.float32), WHITENING[1]: basis_OxK.astype(np.float32)}
 
 
 class ImageStateEncoder(nn.Module):
@@ -74,7 +108,11 @@ def make_encoder(config: EncoderConfig) -> nn.Module:
     encoders = {"mlp": StateEncoder, "conv": ImageStateEncoder}
     if config.kind not in encoders:
         raise ValueError(f"config.model.encoder.kind must be one of {sorted(encoders)}, got {config.kind!r}")
-    return encoders[config.kind](config.hidden, config.state_dim)
+    if config.kind == "conv":
+        if config.whiten:
+            raise ValueError("config.model.encoder.whiten applies to feature vectors (kind mlp), not to images")
+        return ImageStateEncoder(config.hidden, config.state_dim)
+    return StateEncoder(config.hidden, config.state_dim, config.whiten)
 
 
 def unit_scale(s_BxS: jax.Array) -> jax.Array:

@@ -77,8 +77,12 @@ class PlanningTransformer(nn.Module):
     mlp_dim: int = 512
     dropout: float = 0.1
     state_noise: float = 0.0  # training: Gaussian noise of this std on the states s_2.. fed to the transformer
+    state_inputs: str = "observed"  # observed: s_2.. = f(o_t, o_g) (the paper's teacher forcing) | predicted: the
+    #                                 model's own s_hat_t, as planning feeds them
 
     def setup(self):
+        if self.state_inputs not in ("observed", "predicted"):
+            raise ValueError(f"config.model.plate.state_inputs: observed or predicted, not {self.state_inputs!r}")
         if self.d_model % self.num_heads:
             raise ValueError(
                 f"config.model.plate.d_model={self.d_model} must be divisible by num_heads={self.num_heads}"
@@ -105,6 +109,11 @@ class PlanningTransformer(nn.Module):
             noise_BxTxS = jax.random.normal(self.make_rng("dropout"), inputs_BxTxS.shape).at[:, 0].set(0.0)
             inputs_BxTxS = inputs_BxTxS + self.state_noise * noise_BxTxS
         next_BxTxS, logits_BxTxV, _ = self.step(inputs_BxTxS, prev_BxT, deterministic=deterministic)
+        if self.state_inputs == "predicted":  # T - 1 more passes: position t then sees s_1, s_hat_2.., s_hat_t
+            predicted_BxTxS = next_BxTxS
+            for _ in range(actions_BxT.shape[1] - 1):
+                inputs_BxTxS = jnp.concatenate([states_BxNxS[:, :1], predicted_BxTxS[:, :-1]], 1)
+                predicted_BxTxS, logits_BxTxV, _ = self.step(inputs_BxTxS, prev_BxT, deterministic=deterministic)
         return states_BxNxS, next_BxTxS, logits_BxTxV
 
     def encode(self, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:

@@ -10,6 +10,7 @@ import numpy as np
 
 from plate_jax.data.pipeline import PlanningSet
 from plate_jax.envs import closed_loop, render
+from plate_jax.reports import checkpoint_suffix
 
 
 def _figures_dir(workdir: Path) -> Path | None:
@@ -26,24 +27,31 @@ def _figures_dir(workdir: Path) -> Path | None:
     return out
 
 
-def write_all(workdir: Path, test: PlanningSet, plans_NxT: np.ndarray, planner: str, num_examples: int) -> list[Path]:
-    """WORKDIR/figures/{training_curves,plans}.png, their paths printed; without matplotlib, says how to get it and
-    writes nothing."""
+def write_all(
+    workdir: Path, test: PlanningSet, plans_NxT: np.ndarray, planner: str, num_examples: int, checkpoint: str | int
+) -> list[Path]:
+    """WORKDIR/figures/{training_curves,plans}.png (plans named by checkpoint_suffix), their paths printed; without
+    matplotlib, says how to get it and writes nothing."""
     out = _figures_dir(workdir)
     if out is None:
         return []
     paths = [training_curves(workdir / "metrics.jsonl", out / "training_curves.png")]
-    paths.append(plans_figure(test, plans_NxT, planner, num_examples, out / "plans.png"))
+    name = f"plans{checkpoint_suffix(checkpoint)}.png"
+    paths.append(plans_figure(test, plans_NxT, planner, num_examples, out / name))
     return _printed(paths)
 
 
-def write_reaching(workdir: Path, episodes, appearances, positions_ExNx3, size: int, num_examples: int) -> list[Path]:
-    """WORKDIR/figures/{training_curves,episodes}.png for the reaching benchmark (matplotlib, as write_all)."""
+def write_reaching(
+    workdir: Path, episodes, appearances, positions_ExNx3, size: int, num_examples: int, checkpoint: str | int
+) -> list[Path]:
+    """WORKDIR/figures/{training_curves,episodes}.png for the reaching benchmark (matplotlib and names as
+    write_all)."""
     out = _figures_dir(workdir)
     if out is None:
         return []
     paths = [training_curves(workdir / "metrics.jsonl", out / "training_curves.png")]
-    paths.append(episodes_figure(episodes, appearances, positions_ExNx3, size, num_examples, out / "episodes.png"))
+    name = f"episodes{checkpoint_suffix(checkpoint)}.png"
+    paths.append(episodes_figure(episodes, appearances, positions_ExNx3, size, num_examples, out / name))
     return _printed(paths)
 
 

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from plate_jax import metrics
+from plate_jax.reports import checkpoint_suffix
 
 LABELS = {"sr": "SR %", "accuracy": "accuracy %", "miou": "mIoU % (per sample)"}
 
@@ -23,10 +24,11 @@ def training_table(results: dict, horizon: int) -> str:
     return "\n".join(lines)
 
 
-def write(workdir: Path, results: dict, table: str) -> None:
-    """WORKDIR/results.json and results.md, and the table printed."""
-    (workdir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    (workdir / "results.md").write_text(table)
+def write(workdir: Path, results: dict, table: str, checkpoint: str | int) -> None:
+    """WORKDIR/results.json and results.md (named by checkpoint_suffix), and the table printed."""
+    suffix = checkpoint_suffix(checkpoint)
+    (workdir / f"results{suffix}.json").write_text(json.dumps(results, indent=2) + "\n")
+    (workdir / f"results{suffix}.md").write_text(table)
     print(table)
 
 
