@@ -1,7 +1,8 @@
 """The training recipe's ablation: for each world, validation SR and then test SR (greedy, with its bootstrap
-interval over test videos) of the recipe (`configs/<world>.py`, the default), of the recipe without each of its
-levers, of the settings before it (`configs/<world>.py:plain`: Adam at 1e-3, constant, for as many epochs, every
-lever off), and of the paper's settings (`configs/<world>.py:paper`).
+interval over test videos) of the recipe (`configs/<world>.py`, the default), of the candidate it was chosen from
+(the recipe with temporal jitter), of the candidate without each of its other levers, of the settings before it
+(`configs/<world>.py:plain`: Adam at 1e-3, constant, for as many epochs, every lever off), and of the paper's
+settings (`configs/<world>.py:paper`).
 
     python -m experiments.recipe [--worlds synthetic_t3 real_annotations_t3 ...] [--workdir workdirs/recipe]
                                  [--variants recipe paper ...] [--root DATA_ROOT]
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import re
 from pathlib import Path
 
 from plate_jax import metrics, planning
@@ -38,18 +40,20 @@ WORLDS = {  # name: (config file, overrides)
     "synthetic_t3/gap": ("synthetic_t3", {"data.features.appearance_gap": 5.0}),
     "synthetic_t3/tasks18": ("synthetic_t3", {"data.world.num_tasks": 18, "data.world.num_actions": 90}),
 }
-# Each lever of the recipe (plate_jax.config.recipe), and the fields that turn it off.
+# The candidate the recipe was chosen from (the recipe with temporal jitter), each of its levers, and the fields
+# that turn it off; the recipe (plate_jax.config.recipe) is the candidate without jitter.
+CANDIDATE = {"data.jitter": 1}
 LEVERS = {
     "whitening": {"model.encoder.whiten": 0},
     "predicted states": {"model.plate.state_inputs": "observed"},
     "weight decay": {"train.optimizer": "adam", "train.weight_decay": 0.0},
     "cosine schedule": {"train.schedule": "constant", "train.warmup_epochs": 0},
-    "temporal jitter": {"data.jitter": 0},
     "label smoothing": {"loss.label_smoothing": 0.0},
 }
 VARIANTS = {  # name: (config variant, overrides)
     "recipe": ("", {}),
-    **{f"recipe without {name}": ("", off) for name, off in LEVERS.items()},
+    "candidate (recipe + temporal jitter)": ("", CANDIDATE),
+    **{f"candidate without {name}": ("", {**CANDIDATE, **off}) for name, off in LEVERS.items()},
     "before the recipe": ("plain", {}),
     "paper": ("paper", {}),
 }
@@ -108,10 +112,11 @@ def main() -> None:
     parser.add_argument("--root", default="", help="DATA_ROOT holding crosstask_release/, for real_annotations_*")
     args = parser.parse_args()
     path = RESULTS / "recipe.json"
-    rows = {(r["world"], r["variant"]): r for r in (json.loads(path.read_text()) if path.exists() else [])}
+    earlier = json.loads(path.read_text()) if path.exists() else []
+    rows = {(r["world"], r["variant"]): r for r in earlier if r["world"] in WORLDS and r["variant"] in VARIANTS}
     for world in args.worlds:  # rows of other worlds and variants stay as an earlier run wrote them
         for variant in args.variants:
-            row = run(world, variant, args.workdir / world / variant.replace(" ", "_"), args.root)
+            row = run(world, variant, args.workdir / world / re.sub(r"[^a-z0-9]+", "_", variant).strip("_"), args.root)
             rows[world, variant] = row
             print(to_markdown([row]).splitlines()[-1], flush=True)
     order = {key: i for i, key in enumerate((w, v) for w in WORLDS for v in VARIANTS)}

@@ -111,10 +111,11 @@ VARIANTS = ("", "plain", "paper")  # configs/FILE.py:VARIANT: "" the recipe; pla
 
 
 def recipe(c: ml_collections.ConfigDict, *, num_epochs: int) -> ml_collections.ConfigDict:
-    """The training recipe for feature worlds (chosen on validation SR over generated worlds:
-    experiments/recipe.py): each observation whitened onto its top 128 principal directions, the model fed its own
-    predicted states in training as in planning, AdamW with decoupled weight decay, a cosine schedule after a short
-    warm-up at a peak of 1e-3, label smoothing, and temporal jitter of the training windows."""
+    """The training recipe for feature worlds (chosen on validation SR: experiments/recipe.py): each observation
+    whitened onto its top 128 principal directions, the model fed its own predicted states in training as in
+    planning, AdamW with decoupled weight decay, a cosine schedule after a short warm-up at a peak of 1e-3, and label
+    smoothing. Temporal jitter of the training windows (data.jitter), a lever of the candidate it was chosen from,
+    lowered validation SR once the inputs were whitened, and is off."""
     c.model.encoder.whiten = 128
     c.model.plate.state_inputs = "predicted"
     c.train.num_epochs = num_epochs
@@ -124,7 +125,6 @@ def recipe(c: ml_collections.ConfigDict, *, num_epochs: int) -> ml_collections.C
     c.train.schedule = "cosine"
     c.train.warmup_epochs = 5
     c.loss.label_smoothing = 0.1
-    c.data.jitter = 1
     return c
 
 

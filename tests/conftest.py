@@ -1,5 +1,6 @@
 """Every test session sees 2 CPU devices, so multi-device code paths run on any machine; shared fixtures."""
 
+import os
 from pathlib import Path
 
 import jax
@@ -11,12 +12,14 @@ from plate_jax import training
 jax.config.update("jax_platforms", "cpu")
 jax.config.update("jax_num_cpu_devices", 2)
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+# The real CrossTask annotations (crosstask_release/) and published splits (crosstask_splits/): $PLATE_JAX_CROSSTASK,
+# else the folder `shared` beside the repository, where CI keeps them.
+SHARED = Path(os.environ.get("PLATE_JAX_CROSSTASK") or Path(__file__).resolve().parents[1].parent / "shared")
 
 
 @pytest.fixture(scope="session")
 def shared() -> Path:
-    """../shared (the real CrossTask annotations and published splits); tests that need it skip without it."""
+    """The folder SHARED names; tests that need it skip without it."""
     if not (SHARED / "crosstask_release" / "tasks_primary.txt").is_file():
         pytest.skip(f"needs the real CrossTask annotations at {SHARED / 'crosstask_release'}, which are absent")
     return SHARED

@@ -25,7 +25,7 @@ def test_variants_of_the_feature_world_configs(name):
     assert (paper.train.optimizer, paper.train.learning_rate, paper.train.schedule, paper.train.num_epochs) == (
         "adam", 1e-4, "constant", 200)  # fmt: skip
     assert (paper.model.encoder.whiten, paper.model.plate.state_inputs, paper.data.jitter) == (0, "observed", 0)
-    assert (recipe.train.optimizer, recipe.train.schedule, recipe.data.jitter) == ("adamw", "cosine", 1)
+    assert (recipe.train.optimizer, recipe.train.schedule, recipe.data.jitter) == ("adamw", "cosine", 0)
     assert (recipe.model.encoder.whiten, recipe.model.plate.state_inputs) == (128, "predicted")
     plain = get_config(name, "plain")  # the recipe's epochs and peak rate, none of its levers
     assert (plain.train.optimizer, plain.train.schedule, plain.train.learning_rate) == ("adam", "constant", 1e-3)
