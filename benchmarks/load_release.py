@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from benchmarks.common import machine, write_results
-from plate_jax.data import cache_root, crosstask, generated_features, synthetic
+from plate_jax.data import cache_root, crosstask, generated_features, splits, synthetic
 from plate_jax.data.windows import build_windows
 
 
@@ -23,15 +23,15 @@ def measure(shared: Path, features: Path) -> dict:
     start = time.perf_counter()
     release = crosstask.load_release(shared, features_dir=features)
     load_seconds = time.perf_counter() - start
-    splits = shared / "crosstask_splits"
+    files = shared / "crosstask_splits"
     protocols = {
         "random 70/30 (paper)": splits.make_split(release, "random", seed=0),
         "official videos_val.csv": splits.make_split(release, "official"),
         "PDPP split files": splits.make_split(
-            release, "file", train_file=splits / "pdpp_train_list.json", test_file=splits / "pdpp_test_list.json"
+            release, "file", train_file=files / "pdpp_train_list.json", test_file=files / "pdpp_test_list.json"
         ),
         "PlaTe split files": splits.make_split(
-            release, "file", train_file=splits / "plate_train.csv", test_file=splits / "plate_test.csv"
+            release, "file", train_file=files / "plate_train.csv", test_file=files / "plate_test.csv"
         ),
     }
     counts, window_seconds, num_windows = {}, 0.0, 0
@@ -53,7 +53,7 @@ def measure(shared: Path, features: Path) -> dict:
         "windows_per_second": num_windows / window_seconds,
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "counts": counts,
-        "report": str(release.report),
+        "report": str(release.report).replace(str(shared), "DATA_ROOT").replace(str(features), "FEATURES"),
     }
 
 
