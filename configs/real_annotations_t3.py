@@ -5,9 +5,10 @@ crosstask_release/ under --config.data.root) with generated 3200-d features, the
     python evaluate.py --config configs/real_annotations_t3.py --config.data.root=DATA_ROOT --workdir workdirs/ra_t3
 
 The features (8.5 GB) are generated into the cache (plate_jax.data.cache_root) on first use (about a minute).
-Expected with the recipe (the default), one seed: test SR PlaTe greedy 49.5 %, beam 10 50.0 %, beam 10 + prior
-50.6 %; DDN (beam 10) 22.1 %; ridge read-out 45.6 %, MLP read-out 35.6 %, retrieval 0.6 %, random 0.0 %. With
-`:plain` (the settings before the recipe): PlaTe greedy 14.9 %, beam 10 + prior 17.8 %.
+Expected with the recipe (the default), one seed: test SR PlaTe greedy 51.4 %, beam 10 51.6 %, beam 10 + prior
+51.3 %; DDN (beam 10) 18.7 %; ridge read-out 45.6 %, MLP read-out 35.6 %, retrieval 0.6 %, random 0.0 %. Training
+about 18 minutes on 2 busy cores. With `:plain` (the settings before the recipe): PlaTe greedy 14.9 %, beam 10 +
+prior 17.8 %.
 """
 
 from plate_jax.config import real_annotations_config

@@ -3,9 +3,10 @@
     python train.py --config configs/synthetic_t3.py --workdir workdirs/synthetic_t3
     python evaluate.py --config configs/synthetic_t3.py --workdir workdirs/synthetic_t3
 
-Expected with the recipe (the default), one seed: test SR PlaTe greedy 44.7 %, beam 10 45.1 %, beam 10 + prior
-46.0 %; DDN (beam 10) 31.1 %; ridge read-out 51.0 %, MLP read-out 31.2 %, retrieval 2.5 %, random 0.0 %. Greedy
-accuracy 72.1 %, per-sample mIoU 75.8 %. `:plain` (the settings before the recipe): PlaTe greedy 22.4 %.
+Expected with the recipe (the default), one seed: test SR PlaTe greedy 56.2 %, beam 10 56.8 %, beam 10 + prior
+54.6 %; DDN (beam 10) 27.4 %; ridge read-out 51.0 %, MLP read-out 31.2 %, retrieval 2.5 %, random 0.0 %. Greedy
+accuracy 81.2 %, per-sample mIoU 81.1 %. Training about 8 minutes on 2 cores. `:plain` (the settings before the
+recipe): PlaTe greedy 22.4 %.
 """
 
 from plate_jax.config import synthetic_config

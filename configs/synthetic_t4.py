@@ -3,10 +3,10 @@
     python train.py --config configs/synthetic_t4.py --workdir workdirs/synthetic_t4
     python evaluate.py --config configs/synthetic_t4.py --workdir workdirs/synthetic_t4
 
-The recipe (the default) is not yet measured at T = 4. Expected with `:plain` (the settings before the recipe), on a
-2-core CPU: training about 3 minutes, evaluation about 1.5. Test SR: PlaTe greedy 13.6 %, beam 10
-14.0 %, beam 10 + prior 16.2 %; DDN (beam 10) 4.0 %, retrieval 1.4 %, random 0.0 %. Greedy accuracy 44.8 %,
-per-sample mIoU 64.5 %.
+Expected with the recipe (the default), one seed, on a 2-core CPU: training about 11 minutes. Test SR: PlaTe greedy
+28.8 %, beam 10 30.4 %, beam 10 + prior 31.3 %; DDN (beam 10) 15.6 %; ridge read-out 32.1 %, MLP read-out 11.7 %,
+retrieval 1.4 %, random 0.0 %. Greedy accuracy 64.8 %, per-sample mIoU 78.5 %. `:plain` (the settings before the
+recipe): PlaTe greedy 13.6 %, beam 10 + prior 16.2 %.
 """
 
 from plate_jax.config import synthetic_config

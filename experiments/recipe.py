@@ -1,8 +1,8 @@
 """The training recipe's ablation: for each world, validation SR and then test SR (greedy, with its bootstrap
-interval over test videos) of the recipe (`configs/<world>.py`, the default), of the candidate it was chosen from
-(the recipe with temporal jitter), of the candidate without each of its other levers, of the settings before it
-(`configs/<world>.py:plain`: Adam at 1e-3, constant, for as many epochs, every lever off), and of the paper's
-settings (`configs/<world>.py:paper`).
+interval over test videos) of the recipe (`configs/<world>.py`, the default) and of the variants around it that chose
+it (VARIANTS: each lever of round 2 left out or changed, round 1's recipe with the paper's encoder, round 1's
+candidate with temporal jitter and without each of its levers), of the settings before it (`configs/<world>.py:plain`:
+Adam at 1e-3, constant, for as many epochs, every lever off), and of the paper's settings (`configs/<world>.py:paper`).
 
     python -m experiments.recipe [--worlds synthetic_t3 real_annotations_t3 ...] [--workdir workdirs/recipe]
                                  [--variants recipe paper ...] [--root DATA_ROOT]
@@ -40,9 +40,14 @@ WORLDS = {  # name: (config file, overrides)
     "synthetic_t3/gap": ("synthetic_t3", {"data.features.appearance_gap": 5.0}),
     "synthetic_t3/tasks18": ("synthetic_t3", {"data.world.num_tasks": 18, "data.world.num_actions": 90}),
 }
-# The candidate the recipe was chosen from (the recipe with temporal jitter), each of its levers, and the fields
-# that turn it off; the recipe (plate_jax.config.recipe) is the candidate without jitter.
-CANDIDATE = {"data.jitter": 1}
+# The recipe was chosen in two rounds, each on validation SR. Round 1 kept the paper's encoder (hidden 64, state 32,
+# state weight 1) and chose whitening, predicted states, weight decay, the cosine schedule and label smoothing from a
+# candidate with temporal jitter, which it then left out; round 2 widened the encoder and the state, lowered the
+# state loss's weight and added noise to the training features. Each row is the recipe (plate_jax.config.recipe, the
+# configs' default) with these fields set.
+ROUND_1 = {"model.encoder.hidden": 64, "model.encoder.state_dim": 32, "loss.state_weight": 1.0,
+           "train.feature_noise": 0.0}  # fmt: skip
+JITTER = {"data.jitter": 1}
 LEVERS = {
     "whitening": {"model.encoder.whiten": 0},
     "predicted states": {"model.plate.state_inputs": "observed"},
@@ -52,8 +57,13 @@ LEVERS = {
 }
 VARIANTS = {  # name: (config variant, overrides)
     "recipe": ("", {}),
-    "candidate (recipe + temporal jitter)": ("", CANDIDATE),
-    **{f"candidate without {name}": ("", {**CANDIDATE, **off}) for name, off in LEVERS.items()},
+    "recipe without feature noise": ("", {"train.feature_noise": 0.0}),
+    "recipe with feature noise 1.0": ("", {"train.feature_noise": 1.0}),
+    "round 1 (the paper's encoder: hidden 64, state 32, state weight 1)": ("", ROUND_1),
+    "round 1 with encoder hidden 256": ("", {**ROUND_1, "model.encoder.hidden": 256}),
+    "round 1 with state weight 0.1": ("", {**ROUND_1, "loss.state_weight": 0.1}),
+    "round 1 + temporal jitter": ("", {**ROUND_1, **JITTER}),
+    **{f"round 1 + temporal jitter without {name}": ("", {**ROUND_1, **JITTER, **off}) for name, off in LEVERS.items()},
     "before the recipe": ("plain", {}),
     "paper": ("paper", {}),
 }
@@ -66,9 +76,10 @@ def load_config(name: str, variant: str):
     return module.get_config(variant) if variant else module.get_config()
 
 
-def run(world: str, variant: str, workdir: Path, root: str) -> dict:
-    """Train (or reuse) one row; its validation SR and test SR with the bootstrap interval over test videos. root:
-    config.data.root, the CrossTask release of the real-annotation worlds."""
+def run(world: str, variant: str, workdir: Path, root: str) -> tuple[dict, dict]:
+    """Train (or reuse) one row: its validation SR and test SR with the bootstrap interval over test videos, and
+    what a paired difference needs (the test plans, windows and seed). root: config.data.root, the CrossTask release
+    of the real-annotation worlds."""
     config_name, world_overrides = WORLDS[world]
     config_variant, overrides = VARIANTS[variant]
     config = load_config(config_name, config_variant)
@@ -83,8 +94,20 @@ def run(world: str, variant: str, workdir: Path, root: str) -> dict:
     plans = planning.plan_set(best.model, best.seeds[0], test, batch_size=config.train.eval_batch_size)
     val = json.loads(results_path.read_text())["val"]
     (row,), _ = metrics.planner_table({variant: plans}, test.actions, [], groups=test.video, seed=config.seed)
-    return {"world": world, "variant": variant, "val_sr": val["sr"], "test_sr": row["sr"],
-            "test_sr_interval": row["sr_interval"], "best_step": best.step}  # fmt: skip
+    row = {"world": world, "variant": variant, "val_sr": val["sr"], "test_sr": row["sr"],
+           "test_sr_interval": row["sr_interval"], "best_step": best.step}  # fmt: skip
+    return row, {"plans": plans, "test": test, "seed": config.seed}
+
+
+def paired_differences(rows: dict[str, dict], runs: dict[str, dict]) -> None:
+    """Each row's test SR minus the recipe's on the same resamples of test videos, set in the row."""
+    recipe = runs["recipe"]
+    test, plans = recipe["test"], {name: run["plans"] for name, run in runs.items()}
+    comparisons = [(name, "recipe") for name in runs if name != "recipe"]
+    _, differences = metrics.planner_table(plans, test.actions, comparisons, groups=test.video, seed=recipe["seed"])
+    for difference in differences:
+        row = rows[difference["method"]]
+        row["test_sr_minus_recipe"], row["test_sr_minus_recipe_interval"] = difference["sr"], difference["sr_interval"]
 
 
 def to_markdown(rows: list[dict]) -> str:
@@ -92,15 +115,20 @@ def to_markdown(rows: list[dict]) -> str:
         "# The training recipe's ablation",
         "",
         "Greedy planning, one seed, the checkpoint with the best validation SR. Test SR: value [95% bootstrap interval "
-        "over test videos]. The recipe is chosen on validation SR, never on test.",
+        "over test videos]; minus the recipe's: the paired difference on the same resamples. The recipe is chosen on "
+        "validation SR, never on test.",
         "",
-        "| world | variant | validation SR % | test SR % |",
-        "| --- | --- | --- | --- |",
+        "| world | variant | validation SR % | test SR % | test SR minus the recipe's, points |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         low, high = r["test_sr_interval"]
+        difference = ""
+        if "test_sr_minus_recipe" in r:
+            d, (d_low, d_high) = r["test_sr_minus_recipe"], r["test_sr_minus_recipe_interval"]
+            difference = f"{100 * d:+.1f} [{100 * d_low:+.1f}, {100 * d_high:+.1f}]"
         lines.append(f"| {r['world']} | {r['variant']} | {100 * r['val_sr']:.1f} | "
-                     f"{100 * r['test_sr']:.1f} [{100 * low:.1f}, {100 * high:.1f}] |")  # fmt: skip
+                     f"{100 * r['test_sr']:.1f} [{100 * low:.1f}, {100 * high:.1f}] | {difference} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -114,11 +142,14 @@ def main() -> None:
     path = RESULTS / "recipe.json"
     earlier = json.loads(path.read_text()) if path.exists() else []
     rows = {(r["world"], r["variant"]): r for r in earlier if r["world"] in WORLDS and r["variant"] in VARIANTS}
+    variants = ["recipe", *(v for v in args.variants if v != "recipe")]  # the recipe first: every row's baseline
     for world in args.worlds:  # rows of other worlds and variants stay as an earlier run wrote them
-        for variant in args.variants:
-            row = run(world, variant, args.workdir / world / re.sub(r"[^a-z0-9]+", "_", variant).strip("_"), args.root)
-            rows[world, variant] = row
-            print(to_markdown([row]).splitlines()[-1], flush=True)
+        runs = {}
+        for variant in variants:
+            slug = re.sub(r"[^a-z0-9]+", "_", variant).strip("_")
+            rows[world, variant], runs[variant] = run(world, variant, args.workdir / world / slug, args.root)
+            print(to_markdown([rows[world, variant]]).splitlines()[-1], flush=True)
+        paired_differences({v: rows[world, v] for v in runs}, runs)
     order = {key: i for i, key in enumerate((w, v) for w in WORLDS for v in VARIANTS)}
     rows = [rows[key] for key in sorted(rows, key=lambda key: order.get(key, len(order)))]
     RESULTS.mkdir(exist_ok=True)

@@ -111,12 +111,19 @@ VARIANTS = ("", "plain", "paper")  # configs/FILE.py:VARIANT: "" the recipe; pla
 
 
 def recipe(c: ml_collections.ConfigDict, *, num_epochs: int) -> ml_collections.ConfigDict:
-    """The training recipe for feature worlds (chosen on validation SR: experiments/recipe.py): each observation
-    whitened onto its top 128 principal directions, the model fed its own predicted states in training as in
-    planning, AdamW with decoupled weight decay, a cosine schedule after a short warm-up at a peak of 1e-3, and label
-    smoothing. Temporal jitter of the training windows (data.jitter), a lever of the candidate it was chosen from,
-    lowered validation SR once the inputs were whitened, and is off."""
+    """The training recipe for feature worlds (chosen on validation SR in two rounds: experiments/recipe.py). Round
+    1: each observation whitened onto its top 128 principal directions, the model fed its own predicted states in
+    training as in planning, AdamW with decoupled weight decay, a cosine schedule after a short warm-up at a peak of
+    1e-3, and label smoothing; temporal jitter of the training windows (data.jitter) lowered validation SR once the
+    inputs were whitened, and is off. Round 2: a wider encoder (hidden 256) and state (128), the state loss at weight
+    0.1, so that the state keeps what the actions need rather than what is easy to predict, and Gaussian noise on the
+    training features (half of each observation's standard deviation; after whitening, a ridge-like penalty on the
+    directions of little variance)."""
     c.model.encoder.whiten = 128
+    c.model.encoder.hidden = 256
+    c.model.encoder.state_dim = 128
+    c.loss.state_weight = 0.1
+    c.train.feature_noise = 0.5
     c.model.plate.state_inputs = "predicted"
     c.train.num_epochs = num_epochs
     c.train.learning_rate = 1e-3

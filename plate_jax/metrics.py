@@ -64,6 +64,41 @@ def miou_per_batch(pred_NxT, gt_NxT, batch_size: int) -> float:
     return float(np.average(ious, weights=sizes))
 
 
+def legacy_bitwise_miou(pred_NxT, gt_NxT, batch_size: int | None = None) -> float:
+    """P3IV's and SCHEMA's "mIoU" (`acc_iou`, also ViterbiPlanNet's), kept only to compare with their numbers:
+    sum(pred & gt) / sum(pred | gt) over a batch of plans, on the integer action ids. The AND and OR are bitwise, not
+    a set overlap, so the value depends on how the actions happen to be numbered: a wholly wrong plan [10, 20, 30]
+    against [40, 50, 60] scores 52 / 158 = 32.9 %, and [3, 5, 6] against [3, 5, 7] 14 / 15 = 93.3 % where the set IoU
+    is 50 %. With `batch_size`, one value per batch of consecutive plans, averaged weighted by size (as their
+    evaluation loops average batches); without, one value over all plans."""
+    pred_SxNxT, gt_NxT = _check(pred_NxT, gt_NxT)
+    if pred_SxNxT.min(initial=0) < 0 or gt_NxT.min(initial=0) < 0:
+        raise ValueError("legacy_bitwise_miou takes action ids >= 0")
+    batch_N = np.arange(len(gt_NxT)) // (batch_size or len(gt_NxT))
+    values = []
+    for pred_NxT in pred_SxNxT:  # several seeds: their mean
+        both_N, either_N = (pred_NxT & gt_NxT).sum(1), (pred_NxT | gt_NxT).sum(1)
+        both_B, either_B = np.bincount(batch_N, both_N), np.bincount(batch_N, either_N)
+        ratio_B = np.where(either_B > 0, both_B / np.maximum(either_B, 1), 1.0)  # all-zero plans: theirs gives 1
+        values.append(np.average(ratio_B, weights=np.bincount(batch_N)))
+    return float(np.mean(values))
+
+
+def macro_precision(pred_NxT, gt_NxT) -> float:
+    """P3IV's "mAcc": the precision of each action id over all N*T steps, TP / (TP + FP), averaged over every id
+    that occurs in the predictions or the truth (an id never predicted has precision 0), as scikit-learn's
+    precision_score(gt, pred, average="macro", zero_division=0). Not the step accuracy of the other code bases."""
+    pred_SxNxT, gt_NxT = _check(pred_NxT, gt_NxT)
+    values = []
+    for pred in pred_SxNxT:
+        p, g = pred.ravel(), gt_NxT.ravel()
+        ids = np.union1d(p, g)
+        predicted = np.array([(p == i).sum() for i in ids])
+        right = np.array([((p == i) & (g == i)).sum() for i in ids])
+        values.append(np.mean(np.where(predicted > 0, right / np.maximum(predicted, 1), 0.0)))
+    return float(np.mean(values))
+
+
 def compute(pred_NxT, gt_NxT, *, batch_size: int | None = None) -> dict[str, float]:
     """SR, accuracy, per-sample mIoU and, given a batch size, per-batch mIoU."""
     result = {key: float(values.mean()) for key, values in per_sample(pred_NxT, gt_NxT).items()}

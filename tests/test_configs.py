@@ -27,6 +27,8 @@ def test_variants_of_the_feature_world_configs(name):
     assert (paper.model.encoder.whiten, paper.model.plate.state_inputs, paper.data.jitter) == (0, "observed", 0)
     assert (recipe.train.optimizer, recipe.train.schedule, recipe.data.jitter) == ("adamw", "cosine", 0)
     assert (recipe.model.encoder.whiten, recipe.model.plate.state_inputs) == (128, "predicted")
+    encoder = lambda c: (c.model.encoder.hidden, c.model.encoder.state_dim, c.loss.state_weight)  # noqa: E731
+    assert encoder(recipe) == (256, 128, 0.1) and encoder(paper) == (64, 32, 1.0)  # the paper's f and loss
     plain = get_config(name, "plain")  # the recipe's epochs and peak rate, none of its levers
     assert (plain.train.optimizer, plain.train.schedule, plain.train.learning_rate) == ("adam", "constant", 1e-3)
     assert (plain.model.encoder.whiten, plain.data.jitter, plain.train.num_epochs) == (0, 0, recipe.train.num_epochs)

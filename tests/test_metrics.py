@@ -24,6 +24,22 @@ def test_per_batch_miou_weights_a_short_last_batch_by_its_size():
     assert "miou_batch" not in metrics.compute(pred, gt)
 
 
+def test_legacy_bitwise_miou_reproduces_its_published_defect():
+    assert metrics.legacy_bitwise_miou([[10, 20, 30]], [[40, 50, 60]]) == pytest.approx(52 / 158)  # 32.9 %, all wrong
+    assert metrics.legacy_bitwise_miou([[3, 5, 6]], [[3, 5, 7]]) == pytest.approx(14 / 15)  # 93.3 %
+    assert metrics.compute([[3, 5, 6]], [[3, 5, 7]])["miou"] == pytest.approx(0.5)  # the set IoU of the same plans
+    pred, gt = [[10, 20, 30], [3, 5, 6], [1, 1, 1]], [[40, 50, 60], [3, 5, 7], [1, 1, 1]]
+    assert metrics.legacy_bitwise_miou(pred, gt) == pytest.approx((52 + 14 + 3) / (158 + 15 + 3))  # one batch
+    assert metrics.legacy_bitwise_miou(pred, gt, batch_size=2) == pytest.approx((2 * 66 / 173 + 1) / 3)
+
+
+def test_macro_precision_is_scikit_learns_macro_precision():
+    pred, gt = [[1, 1, 2], [3, 1, 2]], [[1, 2, 2], [1, 1, 4]]
+    # id 1: predicted 3 times, right 2; id 2: 2 and 1; id 3: 1 and 0; id 4: never predicted, 0
+    assert metrics.macro_precision(pred, gt) == pytest.approx((2 / 3 + 1 / 2 + 0 + 0) / 4)
+    assert metrics.macro_precision(gt, gt) == 1.0
+
+
 def test_shape_mismatch_is_a_clear_error():
     with pytest.raises(ValueError, match=r"must be \[N, T\] or \[S, N, T\]"):
         metrics.compute([[1, 2]], [[1, 2, 3]])
