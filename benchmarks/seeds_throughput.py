@@ -63,7 +63,7 @@ def to_markdown(result: dict) -> str:
     seeds, rounds = result["seeds"], result["rounds"]
     lines = [
         *header("Seeds as an axis: S seeds in one vmapped train step", result),
-        f"Paper model (configs/synthetic_t3.py), batch {BATCH} per seed, T = 3, random 3200-d windows; "
+        f"The recipe's model (configs/synthetic_t3.py), batch {BATCH} per seed, T = 3, random 3200-d windows; "
         f"{len(rounds)} interleaved rounds.",
         "",
         "| seeds S | s per step, median of rounds (min-max) | per round | time over S = 1, per round |",
