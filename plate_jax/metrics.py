@@ -76,8 +76,8 @@ def legacy_bitwise_miou(pred_NxT, gt_NxT, batch_size: int | None = None) -> floa
         raise ValueError("legacy_bitwise_miou takes action ids >= 0")
     batch_N = np.arange(len(gt_NxT)) // (batch_size or len(gt_NxT))
     values = []
-    for pred_NxT in pred_SxNxT:  # several seeds: their mean
-        both_N, either_N = (pred_NxT & gt_NxT).sum(1), (pred_NxT | gt_NxT).sum(1)
+    for pred in pred_SxNxT:  # several seeds: their mean
+        both_N, either_N = (pred & gt_NxT).sum(1), (pred | gt_NxT).sum(1)
         both_B, either_B = np.bincount(batch_N, both_N), np.bincount(batch_N, either_N)
         ratio_B = np.where(either_B > 0, both_B / np.maximum(either_B, 1), 1.0)  # all-zero plans: theirs gives 1
         values.append(np.average(ratio_B, weights=np.bincount(batch_N)))
