@@ -90,6 +90,7 @@ def base_config() -> ml_collections.ConfigDict:
     c.eval.prior_weights = (0.25, 0.5, 1.0, 2.0)  # transition-prior weights tried; the best on validation SR is used
     c.eval.max_discrepancies = (0.5, 1.0, 2.0, 4.0)  # discrepancy bounds (nats) tried; likewise chosen on validation
     c.eval.ddn = True  # train (or resume) the DDN baseline with the same loop into WORKDIR/ddn and evaluate it
+    c.eval.task_top_ks = (1, 3)  # task-aware search over the top k tasks of a task classifier (1: hard constraint)
     c.eval.readouts = True  # the ridge and MLP read-outs of the actions from (o_1, o_g) (plate_jax.readouts)
     c.eval.ridge_alphas = (1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0, 3.0, 10.0)  # penalty / N, chosen on validation SR
     c.eval.mlp = ml_collections.ConfigDict()  # the MLP read-out (readouts.fit_mlp), early-stopped on validation SR

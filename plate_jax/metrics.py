@@ -198,3 +198,90 @@ def planner_table(
         for a, b in comparisons
     ]
     return rows, differences
+
+
+# Plan-level probabilities: the K beams of a search, their log-probabilities under the model, and the true plan's.
+
+
+def top_k_success(beams_NxKxT, gt_NxT, live_NxK=None) -> np.ndarray:
+    """[N] bool: the true plan is among the (live) beams of each sample; its mean is top-K SR."""
+    beams, gt_NxT = np.asarray(beams_NxKxT), np.asarray(gt_NxT)
+    hit_NxK = (beams == gt_NxT[:, None]).all(-1)
+    return (hit_NxK if live_NxK is None else hit_NxK & live_NxK).any(1)
+
+
+def beam_probabilities(log_prob_NxK, temperature: float = 1.0) -> np.ndarray:
+    """[N, K]: the beams' probabilities renormalised over the live ones (log_prob -inf: no beam), softmax of
+    log_prob / temperature; the distribution over plans that the beams stand for."""
+    x = np.asarray(log_prob_NxK, np.float64) / temperature
+    x = x - x.max(1, keepdims=True)
+    weights = np.where(np.isfinite(x), np.exp(x), 0.0)
+    return weights / weights.sum(1, keepdims=True)
+
+
+def calibration_bins(confidence_N, correct_N, num_bins: int = 15) -> dict[str, np.ndarray]:
+    """Equal-width confidence bins on [0, 1]: each bin's count, mean confidence and accuracy (NaN when empty)."""
+    confidence_N, correct_N = np.asarray(confidence_N, np.float64), np.asarray(correct_N, np.float64)
+    bin_N = np.minimum((confidence_N * num_bins).astype(int), num_bins - 1)
+    count = np.bincount(bin_N, minlength=num_bins)
+    with np.errstate(invalid="ignore"):
+        return {
+            "count": count,
+            "confidence": np.bincount(bin_N, confidence_N, num_bins) / count,
+            "accuracy": np.bincount(bin_N, correct_N, num_bins) / count,
+        }
+
+
+def expected_calibration_error(confidence_N, correct_N, num_bins: int = 15) -> float:
+    """ECE: sum over equal-width bins of |bin| / N * |accuracy - mean confidence| (Guo et al. 2017)."""
+    bins = calibration_bins(confidence_N, correct_N, num_bins)
+    full = bins["count"] > 0
+    gap = np.abs(bins["accuracy"][full] - bins["confidence"][full])
+    return float((bins["count"][full] * gap).sum() / bins["count"].sum())
+
+
+TEMPERATURES = tuple(float(t) for t in np.geomspace(0.05, 20.0, 81))
+
+
+def fit_temperature(log_prob_NxK, correct_N) -> float:
+    """The temperature of beam_probabilities whose best-beam probability has the lowest log-loss against whether
+    the best beam is right (chosen on a grid, on validation plans)."""
+    correct_N = np.asarray(correct_N, np.float64)
+
+    def log_loss(temperature):
+        p = np.clip(beam_probabilities(log_prob_NxK, temperature)[:, 0], 1e-12, 1 - 1e-12)
+        return -np.mean(correct_N * np.log(p) + (1 - correct_N) * np.log1p(-p))
+
+    return min(TEMPERATURES, key=log_loss)
+
+
+def plan_distribution(beams_NxKxT, weights_NxK, gt_NxT, num_actions: int) -> dict[str, np.ndarray]:
+    """PDPP's probabilistic metrics (also P3IV's and SCHEMA's `uncertain.py`), per sample [N], with the K beams
+    weighted by their renormalised probabilities standing for the sampled plans. The reference plans of a sample are
+    the true plans of all N samples with its first and last action. Mode precision: the probability of beams that
+    are reference plans; mode recall: the share of reference plans (counted with repeats) among the beams of
+    non-zero weight; KL and NLL: between per-position action histograms, each scaled by 10 and softmaxed over the
+    actions as their code does, KL(reference || beams) and the cross-entropy, averaged over the T positions."""
+    beams, weights, gt_NxT = np.asarray(beams_NxKxT), np.asarray(weights_NxK, np.float64), np.asarray(gt_NxT)
+    n, k, t = beams.shape
+    ends_N = gt_NxT[:, 0] * num_actions + gt_NxT[:, -1]
+    precision, recall = np.zeros(n), np.zeros(n)
+    for i in range(n):
+        reference_RxT = gt_NxT[ends_N == ends_N[i]]
+        precision[i] = weights[i][(beams[i][:, None] == reference_RxT[None]).all(-1).any(1)].sum()
+        recall[i] = (reference_RxT[:, None] == beams[i][weights[i] > 0][None]).all(-1).any(1).mean()
+    _, group_N = np.unique(ends_N, return_inverse=True)
+    positions = np.tile(np.arange(t), n)
+    counts_GxTxV = np.zeros((group_N.max() + 1, t, num_actions))
+    np.add.at(counts_GxTxV, (np.repeat(group_N, t), positions, gt_NxT.ravel()), 1.0)
+    ref_NxTxV = (counts_GxTxV / counts_GxTxV.sum(-1, keepdims=True))[group_N]
+    beam_NxTxV = np.zeros((n, t, num_actions))
+    np.add.at(beam_NxTxV, (np.repeat(np.arange(n), k * t), np.tile(np.arange(t), n * k), beams.ravel()),
+              np.repeat(weights.ravel(), t))  # fmt: skip
+    log_ref, log_beam = (np.asarray(jax.nn.log_softmax(10 * x, -1), np.float64) for x in (ref_NxTxV, beam_NxTxV))
+    return {
+        "mode_precision": precision,
+        "mode_recall": recall,
+        "kl": (np.exp(log_ref) * (log_ref - log_beam)).sum(-1).mean(-1),
+        "nll": -(np.exp(log_ref) * log_beam).sum(-1).mean(-1),
+    }

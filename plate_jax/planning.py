@@ -78,6 +78,7 @@ def beam_search(
     max_discrepancy: float | None = None,
     log_prior: jax.Array | None = None,
     prior_weight: float | jax.Array = 0.0,
+    action_mask: jax.Array | None = None,
 ) -> Beams:
     """Beam search for one trajectory. step_fn(states_KxS, prev_actions_K, index, carry) -> (logits_KxV,
     next_states_KxVxS, carry) scores the next action of each beam; `carry` (any pytree, leading axis K) is gathered
@@ -85,7 +86,8 @@ def beam_search(
 
     max_discrepancy: prune a candidate whose log-probability is more than this below its beam's best at that step (the
     paper's discrepancy constraint; None: off). log_prior [V+1, V]: log P(a_t | a_{t-1}), the last row for t = 1,
-    added to the score with prior_weight.
+    added to the score with prior_weight. action_mask [V] bool: only these actions are planned, the model's
+    probabilities renormalised over them (task-constrained search; at least one must be True).
     """
     check_search(horizon=horizon, beam_size=beam_size, max_discrepancy=max_discrepancy)
     k = beam_size
@@ -103,7 +105,10 @@ def beam_search(
 
     def step(beams: BeamState, t):
         logits_KxV, next_KxVxS, carry = step_fn(beams.states, beams.prev_actions, t, beams.carry)
-        log_probs_KxV = jax.nn.log_softmax(logits_KxV.astype(jnp.float32))
+        logits_KxV = logits_KxV.astype(jnp.float32)
+        if action_mask is not None:
+            logits_KxV = jnp.where(action_mask, logits_KxV, -jnp.inf)
+        log_probs_KxV = jax.nn.log_softmax(logits_KxV)
         num_actions = log_probs_KxV.shape[-1]
         candidates_KxV = beams.score[:, None] + log_probs_KxV
         if log_prior is not None and log_prior.shape != (num_actions + 1, num_actions):
@@ -139,7 +144,7 @@ def beam_search(
     return Beams(beams.actions, beams.score, beams.log_prob, beams.history)
 
 
-@functools.partial(jax.jit, static_argnames=("model", "horizon", "beam_size", "max_discrepancy"))
+@functools.partial(jax.jit, static_argnames=("model", "horizon", "beam_size", "max_discrepancy", "task_top_k"))
 def plan(
     model,
     params,
@@ -151,18 +156,35 @@ def plan(
     max_discrepancy: float | None = None,
     log_prior: jax.Array | None = None,
     prior_weight: float | jax.Array = 0.0,
+    action_mask: jax.Array | None = None,
+    task_log_probs: jax.Array | None = None,
+    task_actions: jax.Array | None = None,
+    task_top_k: int = 1,
 ) -> Plan:
     """Plan `horizon` actions from o_1 to o_g for each of a batch of trajectories: obs_start, obs_goal [B, *obs_shape].
 
     model: a planner (PlanningTransformer or baselines.DDN; its fields are the model config), params its variables.
-    Callable inside another jit, vmap or scan. See `beam_search` for the search options. A trajectory with a non-finite
-    observation or best plan gets valid = False and a score of -inf (see Plan).
+    Callable inside another jit, vmap or scan. See `beam_search` for the search options; action_mask [B, V] bool
+    restricts each trajectory's actions. A trajectory with a non-finite observation or best plan gets valid = False
+    and a score of -inf (see Plan).
+
+    Task-aware search: task_log_probs [B, C], a task classifier's log-probabilities, and task_actions [C, V] bool,
+    the actions of each task. The search runs once for each of the task_top_k likeliest tasks, with the actions
+    outside that task masked, and a plan scores log sum_c p(c) p(plan | c) over those tasks (p(plan | c) the model's
+    probabilities renormalised over task c's actions): task_top_k = 1 is the hard constraint, more the soft form.
+    score and log_prob of the beams are then these marginals (score with the prior added).
     """
     if obs_start.shape != obs_goal.shape or obs_start.ndim < 2:
         raise ValueError(f"obs_start {obs_start.shape} and obs_goal {obs_goal.shape} must both be [B, *obs_shape]")
     check_search(horizon=horizon, beam_size=beam_size, max_discrepancy=max_discrepancy)
+    if (task_log_probs is None) != (task_actions is None):
+        raise ValueError("task_log_probs and task_actions go together: give both or neither")
+    if task_log_probs is not None and not 1 <= task_top_k <= task_log_probs.shape[-1]:
+        raise ValueError(f"task_top_k must be in [1, {task_log_probs.shape[-1]}] (the tasks), got {task_top_k}")
+    if task_log_probs is not None and action_mask is not None:
+        raise ValueError("give action_mask or the task options, not both")
 
-    def one(obs_O, goal_O):
+    def one(obs_O, goal_O, mask_V):
         state_S, carry = model.apply(params, obs_O, goal_O, beam_size, horizon, method="plan_start")
 
         def step_fn(states_KxS, prev_K, index, carry):
@@ -177,9 +199,20 @@ def plan(
             max_discrepancy=max_discrepancy,
             log_prior=log_prior,
             prior_weight=prior_weight,
+            action_mask=mask_V,
         )
 
-    beams = jax.vmap(one)(obs_start, obs_goal)
+    if task_log_probs is None:
+        beams = jax.vmap(one, in_axes=(0, 0, None if action_mask is None else 0))(obs_start, obs_goal, action_mask)
+    else:
+
+        def over_tasks(obs_O, goal_O, task_log_probs_C):
+            top_log_probs_k, top_tasks_k = jax.lax.top_k(task_log_probs_C, task_top_k)
+            masks_kxV = task_actions[top_tasks_k]
+            per_task = jax.vmap(one, in_axes=(None, None, 0))(obs_O, goal_O, masks_kxV)
+            return merge_task_beams(per_task, top_log_probs_k, beam_size)
+
+        beams = jax.vmap(over_tasks)(obs_start, obs_goal, task_log_probs)
     valid_B = (
         _finite_rows(obs_start)
         & _finite_rows(obs_goal)
@@ -192,6 +225,103 @@ def plan(
         score=jnp.where(invalid_Bx1, -jnp.inf, beams.score), log_prob=jnp.where(invalid_Bx1, -jnp.inf, beams.log_prob)
     )
     return Plan(beams.actions[:, 0], beams.score[:, 0], beams.log_prob[:, 0], beams.states[:, 0], beams, valid_B)
+
+
+def merge_task_beams(per_task: Beams, task_log_probs_k: jax.Array, beam_size: int) -> Beams:
+    """The K best plans of k task-constrained searches (Beams [k, K, ...]) by their marginal over the tasks:
+    log sum_c p(c) p(plan | c), a plan found under several tasks counted once with their terms summed."""
+    k, kk = per_task.score.shape
+    actions_MxT = per_task.actions.reshape(k * kk, -1)
+    flat = lambda x: x.reshape(k * kk, *x.shape[2:])  # noqa: E731
+    score_M = flat(per_task.score + task_log_probs_k[:, None])
+    log_prob_M = flat(per_task.log_prob + task_log_probs_k[:, None])
+    alive_M = jnp.isfinite(score_M)
+    same_MxM = (actions_MxT[:, None] == actions_MxT[None]).all(-1) & alive_M[:, None] & alive_M[None]
+    first_M = ~jnp.tril(same_MxM, -1).any(1)  # no earlier copy of the same plan
+
+    def summed(x_M):
+        return jax.nn.logsumexp(jnp.where(same_MxM, x_M[None], -jnp.inf), axis=1)
+
+    score_M = jnp.where(alive_M & first_M, summed(score_M), -jnp.inf)
+    log_prob_M = jnp.where(alive_M & first_M, summed(log_prob_M), -jnp.inf)
+    score_K, best_K = jax.lax.top_k(score_M, beam_size)
+    return Beams(actions_MxT[best_K], score_K, log_prob_M[best_K], flat(per_task.states)[best_K])
+
+
+@functools.partial(jax.jit, static_argnames=("model",))
+def plan_log_prob(model, params, obs_start: jax.Array, obs_goal: jax.Array, actions_BxT: jax.Array) -> jax.Array:
+    """log p(a_1..a_T | o_1, o_g) [B] of given plans under the model as the search scores them, exactly: each step is
+    fed the given previous action and the state the model predicted for it (teacher forced on the plan)."""
+    horizon = actions_BxT.shape[1]
+
+    def one(obs_O, goal_O, actions_T):
+        state_S, carry = model.apply(params, obs_O, goal_O, 1, horizon, method="plan_start")
+
+        def step(loop, t):
+            states_1xS, prev_1, carry, total = loop
+            logits_1xV, next_1xVxS, carry = model.apply(params, states_1xS, prev_1, t, carry, method="plan_step")
+            action = actions_T[t]
+            total += jax.nn.log_softmax(logits_1xV[0].astype(jnp.float32))[action]
+            return (next_1xVxS[:, action], action[None], carry, total), None
+
+        init = (state_S[None], jnp.full((1,), -1, jnp.int32), carry, jnp.float32(0))
+        (_, _, _, total), _ = jax.lax.scan(step, init, jnp.arange(horizon))
+        return total
+
+    return jax.vmap(one)(obs_start, obs_goal, jnp.asarray(actions_BxT, jnp.int32))
+
+
+@jax.jit
+def viterbi(log_unary_BxTxV: jax.Array, log_prior: jax.Array, prior_weight: float | jax.Array = 1.0):
+    """The exact best plan of a first-order scorer, sum_t unary_t(a_t) + prior_weight * log P(a_t | a_{t-1}) (the
+    prior's last row for t = 1, as in beam_search): log_unary [B, T, V], log_prior [V+1, V]. Returns the plans
+    [B, T] int32 and their scores [B]."""
+    v = log_unary_BxTxV.shape[-1]
+    if log_prior.shape != (v + 1, v):
+        raise ValueError(f"log_prior must be [V+1, V] = {(v + 1, v)}, got {log_prior.shape}")
+    transition_VxV = prior_weight * log_prior[:v]
+
+    def one(unary_TxV):
+        best_V = unary_TxV[0] + prior_weight * log_prior[v]
+
+        def forward(best_V, unary_V):
+            through_VxV = best_V[:, None] + transition_VxV  # [previous, next]
+            return through_VxV.max(0) + unary_V, through_VxV.argmax(0)
+
+        best_V, parents_TxV = jax.lax.scan(forward, best_V, unary_TxV[1:])
+
+        def backward(action, parents_V):
+            return parents_V[action], action
+
+        last = jnp.argmax(best_V)
+        first, rest = jax.lax.scan(backward, last, parents_TxV, reverse=True)
+        return jnp.concatenate([first[None], rest]).astype(jnp.int32), best_V[last]
+
+    return jax.vmap(one)(log_unary_BxTxV)
+
+
+@functools.partial(jax.jit, static_argnames=("beam_size",))
+def first_order_beams(log_unary_BxTxV: jax.Array, log_prior: jax.Array, prior_weight, *, beam_size: int) -> Beams:
+    """beam_search on the first-order scorer that viterbi decodes exactly (log-probability unary terms [B, T, V]
+    and the weighted prior), for every row: Beams [B, K, ...]."""
+
+    def one(unary_TxV):
+        return beam_search(unary_step_fn(unary_TxV), jnp.zeros(1), None, horizon=unary_TxV.shape[0],
+                           beam_size=beam_size, log_prior=log_prior, prior_weight=prior_weight)  # fmt: skip
+
+    return jax.vmap(one)(log_unary_BxTxV)
+
+
+def unary_step_fn(log_unary_TxV: jax.Array) -> StepFn:
+    """beam_search's step function for a first-order scorer's unary terms [T, V] (no state, no carry), so that beam
+    search and viterbi run on the same scores: unary terms that are log-probabilities over V at each position (which
+    the search's log-softmax leaves as they are)."""
+
+    def step_fn(states_KxS, prev_K, index, carry):
+        k, v = len(prev_K), log_unary_TxV.shape[-1]
+        return jnp.broadcast_to(log_unary_TxV[index], (k, v)), jnp.zeros((k, v, 1)), carry
+
+    return step_fn
 
 
 def _finite_rows(x_Bx: jax.Array) -> jax.Array:
@@ -214,14 +344,31 @@ def check_search(*, horizon, beam_size, max_discrepancy=None) -> None:
         raise ValueError(f"max_discrepancy must be None (off) or a number of nats >= 0, got {max_discrepancy!r}")
 
 
-def plan_set(model, params, windows: PlanningSet, *, batch_size: int, devices=None, **options) -> np.ndarray:
-    """The best plan [N, T] for every window of a planning set, in batches of `batch_size` sharded over `devices`
-    (default: this process's; distributed.sharded_map). `options` are plan's."""
+def plan_set(
+    model, params, windows: PlanningSet, *, batch_size: int, devices=None, per_window=None, beams=False, **options
+):
+    """The best plan [N, T] for every window of a planning set (with beams=True, all K beams as numpy Beams
+    [N, K, ...]), in batches of `batch_size` sharded over `devices` (default: this process's;
+    distributed.sharded_map). `options` are plan's; per_window holds plan options with one row per window
+    (task_log_probs [N, C], action_mask [N, V]), batched with the observations."""
 
-    def best(params, obs_BxNx):
-        return plan(model, params, obs_BxNx[:, 0], obs_BxNx[:, -1], horizon=windows.horizon, **options).actions
+    def search(params, batch):
+        obs_BxNx, rows = batch["obs"], {key: value for key, value in batch.items() if key != "obs"}
+        result = plan(model, params, obs_BxNx[:, 0], obs_BxNx[:, -1], horizon=windows.horizon, **rows, **options)
+        return result.beams if beams else result.actions
 
-    return distributed.sharded_map(best, params, windows.obs, batch_size=batch_size, devices=devices)
+    batched = {"obs": windows.obs, **(per_window or {})}
+    return distributed.sharded_map(search, params, batched, batch_size=batch_size, devices=devices)
+
+
+def plan_set_log_prob(model, params, windows: PlanningSet, *, batch_size: int, devices=None) -> np.ndarray:
+    """plan_log_prob [N] of every window's true plan (windows.actions), batched as plan_set."""
+
+    def score(params, batch):
+        return plan_log_prob(model, params, batch["obs"][:, 0], batch["obs"][:, -1], batch["actions"])
+
+    batched = {"obs": windows.obs, "actions": windows.actions}
+    return distributed.sharded_map(score, params, batched, batch_size=batch_size, devices=devices)
 
 
 def transition_log_prior(actions_NxT: np.ndarray, num_actions: int, smoothing: float = 1.0) -> np.ndarray:
@@ -233,4 +380,3 @@ def transition_log_prior(actions_NxT: np.ndarray, num_actions: int, smoothing: f
     np.add.at(counts, (np.full(len(actions_NxT), num_actions), actions_NxT[:, 0]), 1)
     np.add.at(counts, (actions_NxT[:, :-1].ravel(), actions_NxT[:, 1:].ravel()), 1)
     return np.log(counts / counts.sum(1, keepdims=True)).astype(np.float32)
-

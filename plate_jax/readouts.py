@@ -12,6 +12,7 @@ import numpy as np
 import optax
 from flax import struct
 
+from plate_jax import metrics
 from plate_jax.data.pipeline import PlanningSet, epoch_order
 
 IMAGE_SIDE = 16  # images are area-averaged to IMAGE_SIDE x IMAGE_SIDE before they are read out
@@ -86,27 +87,80 @@ def _sr(readout: Readout, windows: PlanningSet) -> float:
     return float((readout.plans(windows) == windows.actions).all(1).mean())
 
 
-def fit_ridge(train: PlanningSet, val: PlanningSet, alphas) -> tuple[Readout, float, dict[float, float]]:
-    """Ridge regression of the T one-hot actions on the standardised (o_1, o_g), in closed form, for each penalty
-    lambda = alpha * N (N training windows: the features have unit variance, so alpha is scale-free). Returns the fit
-    with the best validation SR (ties: the largest alpha), its alpha, and the validation SR of every alpha."""
-    x_NxI, mean, scale = _standardised(train)
-    n, t, v = len(train), train.horizon, train.num_actions
-    y_NxTV = np.eye(v)[train.actions].reshape(n, t * v)
-    y_mean = y_NxTV.mean(0)
-    y_NxTV = y_NxTV - y_mean
+def _ridge_fits(x_NxI: np.ndarray, y_NxO: np.ndarray, alphas):
+    """(alpha, kernel [I, O], bias [O]) of the closed-form ridge regression of y on standardised x for each penalty
+    lambda = alpha * N (the features have unit variance, so alpha is scale-free)."""
+    n = len(x_NxI)
+    y_mean = y_NxO.mean(0)
+    y_NxO = y_NxO - y_mean
     dual = n < x_NxI.shape[1]  # solve in the smaller of the two spaces
     gram = x_NxI @ x_NxI.T if dual else x_NxI.T @ x_NxI
-    rhs = y_NxTV if dual else x_NxI.T @ y_NxTV
-    fits, validation_sr = {}, {}
+    rhs = y_NxO if dual else x_NxI.T @ y_NxO
     for alpha in sorted(alphas):
         solution = np.linalg.solve(gram + alpha * n * np.eye(len(gram)), rhs)
         kernel = x_NxI.T @ solution if dual else solution
-        params = {"kernel": kernel.astype(np.float32), "bias": y_mean.astype(np.float32)}
-        fits[alpha] = Readout(mean, scale, params, "ridge", t, v)
+        yield alpha, kernel.astype(np.float32), y_mean.astype(np.float32)
+
+
+def fit_ridge(train: PlanningSet, val: PlanningSet, alphas) -> tuple[Readout, float, dict[float, float]]:
+    """Ridge regression of the T one-hot actions on the standardised (o_1, o_g), in closed form, for each penalty
+    lambda = alpha * N (N training windows). Returns the fit with the best validation SR (ties: the largest alpha),
+    its alpha, and the validation SR of every alpha."""
+    x_NxI, mean, scale = _standardised(train)
+    n, t, v = len(train), train.horizon, train.num_actions
+    fits, validation_sr = {}, {}
+    for alpha, kernel, bias in _ridge_fits(x_NxI, np.eye(v)[train.actions].reshape(n, t * v), alphas):
+        fits[alpha] = Readout(mean, scale, {"kernel": kernel, "bias": bias}, "ridge", t, v)
         validation_sr[alpha] = _sr(fits[alpha], val)
     best = max(sorted(validation_sr, reverse=True), key=validation_sr.get)
     return fits[best], best, validation_sr
+
+
+@struct.dataclass
+class TaskClassifier:
+    """The task of a window from (o_1, o_g): a ridge read-out of the one-hot task, its scores turned into
+    probabilities by a softmax at a temperature fitted on validation (a pytree, as Readout)."""
+
+    readout: Readout
+    temperature: float
+
+    def log_probs(self, obs_start, obs_goal) -> jax.Array:
+        """[B, C] log p(task | o_1, o_g)."""
+        return jax.nn.log_softmax(self.readout.scores(obs_start, obs_goal)[:, 0] / self.temperature)
+
+    def log_probs_of(self, windows: PlanningSet, batch_size: int = 1024) -> np.ndarray:
+        """[N, C] for every window."""
+        return np.concatenate([
+            np.asarray(self.log_probs(windows.obs[i : i + batch_size, 0], windows.obs[i : i + batch_size, -1]))
+            for i in range(0, len(windows), batch_size)
+        ])  # fmt: skip
+
+
+def fit_task_classifier(train: PlanningSet, val: PlanningSet, alphas) -> tuple[TaskClassifier, dict]:
+    """The task classifier of (o_1, o_g) on the training windows: the penalty with the best validation accuracy
+    (ties: the largest), then the softmax temperature with the lowest validation negative log-likelihood. Returns it
+    and what was chosen, with the validation accuracy of every penalty."""
+    x_NxI, mean, scale = _standardised(train)
+    c = len(train.task_names)
+    fits, accuracy = {}, {}
+    for alpha, kernel, bias in _ridge_fits(x_NxI, np.eye(c)[train.task], alphas):
+        fits[alpha] = Readout(mean, scale, {"kernel": kernel, "bias": bias}, "ridge", 1, c)
+        accuracy[alpha] = float((fits[alpha].plans(val)[:, 0] == val.task).mean())
+    alpha = max(sorted(accuracy, reverse=True), key=accuracy.get)
+    scores_NxC = TaskClassifier(fits[alpha], 1.0).log_probs_of(val)  # a softmax at t of these is one of the scores at t
+    true_N = val.task[:, None]
+    nll = {t: -float(jnp.take_along_axis(jax.nn.log_softmax(scores_NxC / t), true_N, 1).mean())
+           for t in metrics.TEMPERATURES}  # fmt: skip
+    temperature = min(nll, key=nll.get)
+    chosen = {"alpha": alpha, "temperature": temperature, "validation_accuracy": [[a, x] for a, x in accuracy.items()]}
+    return TaskClassifier(fits[alpha], temperature), chosen
+
+
+def task_actions(train: PlanningSet) -> np.ndarray:
+    """[C, V] bool: the actions that occur in each task's training plans (what task-constrained search allows)."""
+    out = np.zeros((len(train.task_names), train.num_actions), bool)
+    out[np.repeat(train.task, train.horizon), train.actions.ravel()] = True
+    return out
 
 
 def fit_mlp(

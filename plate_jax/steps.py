@@ -73,6 +73,7 @@ def create_train_states(
     if config.model.encoder.whiten and train_obs is not None:
         k = min(config.model.encoder.whiten, train_obs.shape[-1])  # as the encoder caps it
         fitted = fit_whitening(train_obs.reshape(-1, train_obs.shape[-1]), k)
+
         def fit(path, x):
             return jnp.broadcast_to(fitted[path[-1].key], x.shape) if path[-1].key in WHITENING else x
 

@@ -5,11 +5,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from tiny import assert_matches_golden, tiny_config
 
-from plate_jax import evaluation, training
+from plate_jax import evaluation, metrics, training
 from plate_jax.data import load_datasets
+from plate_jax.evaluation import predictions
 from plate_jax.workdir import split_record
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -138,3 +140,51 @@ def test_several_seeds_give_seed_means_a_per_seed_table_and_an_ensemble(cache_di
 def test_bad_search_settings_are_refused_before_any_work(cache_dir, tmp_path, field, value, message):
     with pytest.raises(ValueError, match=message):
         evaluation.evaluate(tiny_config(cache_dir, **{field: value}), tmp_path)  # an empty workdir: refused first
+
+
+def test_rescore_reproduces_results_json_from_the_predictions_alone(evaluated, tmp_path):
+    _, workdir, _, results = evaluated
+    assert evaluation.rescore(workdir) == json.loads(json.dumps(results))
+    with np.load(workdir / "predictions.npz", allow_pickle=False) as saved:  # no pickle inside
+        arrays = dict(saved)
+    meta = json.loads(str(arrays["meta"]))
+    greedy = arrays[f"plan_{meta['planners'].index('PlaTe, greedy'):03d}"]
+    assert greedy.shape == arrays["true_actions"].shape and arrays["video_name"].dtype.kind == "U"
+    assert arrays["beam_actions"].shape[1:] == (3, greedy.shape[1])
+    assert arrays["predicted_task"].shape == arrays["true_task"].shape == greedy[:, 0].shape
+    tampered = tmp_path / "run"
+    tampered.mkdir()
+    (tampered / "results.json").write_text((workdir / "results.json").read_text())
+    arrays[f"plan_{meta['planners'].index('PlaTe, greedy'):03d}"] = (greedy + 1) % 10
+    np.savez(tampered / "predictions.npz", **arrays)
+    with pytest.raises(ValueError, match=r"values differ from .*results.json: results.methods\[0\]"):
+        evaluation.rescore(tampered)
+
+
+def test_plan_level_probabilities_task_aware_search_and_viterbi_are_reported(evaluated):
+    _, workdir, _, results = evaluated
+    rows = {row["method"]: row for row in results["methods"]}
+    p = results["plan_probabilities"]
+    assert p["greedy_sr_of_the_beams"] == pytest.approx(rows["PlaTe, beam 3"]["sr"])  # the same search
+    assert p["top_k_sr"] >= p["greedy_sr_of_the_beams"] and p["true_plan_nll"] > 0
+    assert 0 <= p["ece_model"] <= 1 and 0 <= p["ece_calibrated"] <= 1 and 0 <= p["mode_precision"] <= 1
+    assert sum(p["reliability_model"]["count"]) == results["test_windows"]
+    assert (workdir / "figures" / "reliability.png").read_bytes()[:4] == b"\x89PNG"
+    assert {"PlaTe, beam 3, task-aware (top 1 task)", "PlaTe, beam 3, task-aware (top 3 tasks)"} <= set(rows)
+    assert 0 <= results["task_classifier"]["test_accuracy"] <= 1
+    assert "MLP read-out of (o_1, o_g) + prior, Viterbi" in rows and 0 <= results["viterbi"]["beam_3_agrees"] <= 1
+
+
+def test_protocols_show_each_lineages_metrics_from_the_command_line(evaluated):
+    _, workdir, _, _ = evaluated
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "evaluate.py"), "--rescore", str(workdir), "--protocol", "p3iv_schema"],
+        capture_output=True, text=True, check=True, cwd=ROOT,
+    ).stdout  # fmt: skip
+    assert "A generated world" in out and "mAcc % (P3IV: macro precision)" in out and "reproduced" in out
+    random_row = next(line for line in out.splitlines() if line.startswith("| Random |"))
+    saved = predictions.read(workdir / "predictions.npz")
+    expected = metrics.legacy_bitwise_miou(saved.plans["Random"], saved.true_actions, batch_size=1)
+    assert float(random_row.split("|")[-2]) == pytest.approx(100 * expected, abs=0.005) and expected > 0.1
+    with pytest.raises(ValueError, match="--protocol must be one of"):
+        evaluation.rescore(workdir, protocol="nope")

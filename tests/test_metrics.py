@@ -114,3 +114,46 @@ def test_seed_interval_is_the_student_t_interval():
     half = 2.7764 * np.std(values, ddof=1) / np.sqrt(5)
     low, high = metrics.seed_interval(values, 0.95)
     assert (low, high) == pytest.approx((np.mean(values) - half, np.mean(values) + half), rel=1e-4)
+
+
+def test_top_k_success_counts_the_true_plan_among_live_beams():
+    beams = np.array([[[1, 2], [3, 4]], [[5, 6], [7, 8]], [[1, 1], [2, 2]]])
+    gt = np.array([[3, 4], [5, 6], [9, 9]])
+    np.testing.assert_array_equal(metrics.top_k_success(beams, gt), [True, True, False])
+    live = np.array([[True, False], [True, True], [True, True]])
+    np.testing.assert_array_equal(metrics.top_k_success(beams, gt, live), [False, True, False])
+
+
+def test_expected_calibration_error_known_answer():
+    # two bins: confidence 0.9 right 3 of 4 times (gap 0.15), confidence 0.2 right 1 of 4 (gap 0.05)
+    confidence = [0.9] * 4 + [0.2] * 4
+    correct = [1, 1, 1, 0, 1, 0, 0, 0]
+    ece = metrics.expected_calibration_error(confidence, correct, num_bins=10)
+    assert ece == pytest.approx(0.5 * 0.15 + 0.5 * 0.05)
+    assert metrics.expected_calibration_error([1.0, 0.0], [1, 0]) == 0.0  # the edges fall in the end bins
+
+
+def test_beam_probabilities_renormalise_over_live_beams_and_the_temperature_is_recovered():
+    w = metrics.beam_probabilities(np.log([[0.3, 0.1, 0.0]]))
+    np.testing.assert_allclose(w, [[0.75, 0.25, 0.0]])
+    # two beams 2 log 3 nats apart; the best is right 3 times in 4: calibrated, 1 / (1 + 3^(-2 / t)) = 0.75, t = 2
+    log_prob = np.tile([0.0, -2 * np.log(3)], (400, 1))
+    correct = np.arange(400) % 4 != 0
+    assert metrics.fit_temperature(log_prob, correct) == pytest.approx(2.0, rel=0.04)  # the grid's spacing
+
+
+def test_plan_distribution_known_answers():
+    gt = np.array([[0, 1, 2], [0, 3, 2], [4, 4, 4]])  # windows 0 and 1 share their ends: each other's references
+    beams = np.array([[[0, 1, 2], [0, 3, 2]], [[0, 1, 2], [1, 1, 1]], [[4, 4, 4], [4, 4, 4]]])
+    weights = np.array([[0.6, 0.4], [0.25, 0.75], [1.0, 0.0]])
+    out = metrics.plan_distribution(beams, weights, gt, num_actions=5)
+    np.testing.assert_allclose(out["mode_precision"], [1.0, 0.25, 1.0])
+    np.testing.assert_allclose(out["mode_recall"], [1.0, 0.5, 1.0])
+    assert out["kl"][2] == pytest.approx(0.0, abs=1e-12)  # the beams' histogram is the reference's
+    # window 0, position 2: reference {1: 0.5, 3: 0.5}, beams {1: 0.6, 3: 0.4}; scaled by 10 and softmaxed over 5
+    ref, beam = (
+        np.exp([5, 5, 0, 0, 0]) / np.exp([5, 5, 0, 0, 0]).sum(),
+        np.exp([6, 4, 0, 0, 0]) / np.exp([6, 4, 0, 0, 0]).sum(),
+    )
+    assert out["kl"][0] == pytest.approx((ref * np.log(ref / beam)).sum() / 3) and out["kl"][1] > out["kl"][0]
+    assert np.all(out["nll"] >= out["kl"])  # the cross-entropy is KL plus the reference's entropy

@@ -1,5 +1,6 @@
 """Beam search: a Markov model with known best beams, brute force over all V^T plans, greedy, batching, composition."""
 
+import dataclasses
 import itertools
 
 import chex
@@ -230,3 +231,93 @@ def test_an_ensemble_of_one_plans_as_its_member():
     ensemble = plan(Ensemble(MODEL), one, OBS[:, 0], OBS[:, -1], horizon=3, beam_size=4)
     np.testing.assert_array_equal(ensemble.beams.actions, alone.beams.actions)
     np.testing.assert_allclose(ensemble.beams.score, alone.beams.score, rtol=1e-5)
+
+
+@dataclasses.dataclass(frozen=True)
+class MarkovPlanner:
+    """The Markov chain above behind plan's model interface (no parameters, no state)."""
+
+    def apply(self, params, *args, method):
+        if method == "plan_start":
+            return jnp.zeros(1), jnp.zeros(args[2])
+        return markov_step(*args)
+
+
+def renormalised_plans(allowed) -> dict:
+    """p(plan | only the actions in `allowed`): each step's probabilities renormalised over them (brute force)."""
+    allowed = sorted(allowed)
+    first = START[allowed] / START[allowed].sum()
+    out = {}
+    for i, a in enumerate(allowed):
+        after = TRANSITION[a, allowed] / TRANSITION[a, allowed].sum()
+        out.update({(a, b): first[i] * after[j] for j, b in enumerate(allowed)})
+    return out
+
+
+def test_an_action_mask_renormalises_over_the_allowed_actions():
+    beams = markov_search(9, action_mask=jnp.array([True, False, True]))
+    expected = sorted(renormalised_plans({0, 2}).items(), key=lambda item: -item[1])
+    live = np.isfinite(beams.score)
+    assert live.sum() == 4 and [tuple(a) for a in np.asarray(beams.actions)[live].tolist()] == [k for k, _ in expected]
+    np.testing.assert_allclose(np.exp(beams.log_prob[live]), [p for _, p in expected], rtol=1e-6)
+
+
+def test_task_aware_search_is_the_brute_force_marginal_over_the_top_tasks():
+    task_actions = jnp.array([[True, True, False], [False, True, True], [True, False, True]])
+    task_probs = np.array([0.5, 0.3, 0.2])
+    obs = jnp.zeros((1, 2))
+    kwargs = dict(horizon=2, beam_size=9, task_actions=task_actions, task_log_probs=jnp.log(task_probs)[None])
+    for top_k in (1, 2, 3):
+        marginal = {}
+        for c in np.argsort(-task_probs)[:top_k]:
+            for plan_, p in renormalised_plans(np.flatnonzero(task_actions[c])).items():
+                marginal[plan_] = marginal.get(plan_, 0.0) + task_probs[c] * p
+        result = plan(MarkovPlanner(), {}, obs, obs, task_top_k=top_k, **kwargs)
+        live = np.isfinite(result.beams.score[0])
+        found = map(tuple, np.asarray(result.beams.actions[0])[live].tolist())
+        got = dict(zip(found, np.exp(result.beams.score[0][live]), strict=True))
+        assert got.keys() == marginal.keys()  # every plan once
+        for key, p in marginal.items():
+            assert got[key] == pytest.approx(p, rel=1e-5), (top_k, key)
+        assert tuple(result.actions[0].tolist()) == max(marginal, key=marginal.get)
+    hard = plan(MarkovPlanner(), {}, obs, obs, task_top_k=1, **kwargs)
+    masked = plan(MarkovPlanner(), {}, obs, obs, horizon=2, beam_size=9, action_mask=task_actions[:1])
+    np.testing.assert_array_equal(hard.beams.actions, masked.beams.actions)
+    np.testing.assert_allclose(hard.beams.score, masked.beams.score + np.log(0.5), rtol=1e-6)
+
+
+def test_plan_log_prob_is_exact_and_sums_to_one_over_all_plans():
+    params = init(MODEL)
+    all_plans = np.array(list(itertools.product(range(3), repeat=3)), np.int32)  # V^T = 27
+    obs = OBS[:2]
+    total = [
+        np.exp(planning.plan_log_prob(MODEL, params, jnp.repeat(obs[i : i + 1, 0], 27, 0),
+                                      jnp.repeat(obs[i : i + 1, -1], 27, 0), all_plans)).sum()
+        for i in range(2)
+    ]  # fmt: skip
+    np.testing.assert_allclose(total, 1.0, rtol=1e-5)
+    result = plan(MODEL, params, obs[:, 0], obs[:, -1], horizon=3, beam_size=5)
+    for k in range(5):
+        scored = planning.plan_log_prob(MODEL, params, obs[:, 0], obs[:, -1], result.beams.actions[:, k])
+        np.testing.assert_allclose(scored, result.beams.log_prob[:, k], rtol=1e-5, atol=1e-6)
+
+
+def test_viterbi_is_the_brute_force_best_of_a_first_order_scorer_and_exhaustive_beam_agrees():
+    v, t, weight = 4, 3, 0.7
+    unary_BxTxV = jax.nn.log_softmax(jax.random.normal(jax.random.key(3), (6, t, v)) * 2)
+    log_prior = jax.nn.log_softmax(jax.random.normal(jax.random.key(4), (v + 1, v)) * 2)
+    actions, score = planning.viterbi(unary_BxTxV, log_prior, weight)
+    u, prior = np.asarray(unary_BxTxV), np.asarray(log_prior)
+    for b in range(6):
+        scores = {
+            seq: sum(u[b, i, a] for i, a in enumerate(seq))
+            + weight * (prior[v, seq[0]] + sum(prior[a, c] for a, c in itertools.pairwise(seq)))
+            for seq in itertools.product(range(v), repeat=t)
+        }
+        best = max(scores, key=scores.get)
+        assert tuple(actions[b].tolist()) == best
+        assert float(score[b]) == pytest.approx(scores[best], rel=1e-5)
+        beams = beam_search(planning.unary_step_fn(unary_BxTxV[b]), jnp.zeros(1), None, horizon=t,
+                            beam_size=v**t, log_prior=log_prior, prior_weight=weight)  # fmt: skip
+        assert tuple(beams.actions[0].tolist()) == best
+        assert float(beams.score[0]) == pytest.approx(scores[best], rel=1e-5)

@@ -52,3 +52,24 @@ def test_images_are_area_averaged_before_the_read_out():
     features = np.asarray(readouts.endpoint_features(images, images))
     assert features.shape == (1, 2 * 16 * 16 * 3)
     assert features[0, 0] == pytest.approx(1.0) and features[0, 1:768].max() == 0.0
+
+
+def task_world(n, seed):
+    """linear_world with the task the first action's parity (3 tasks: even first action, odd, and a task no
+    window has), so the task is readable from (o_1, o_g)."""
+    windows = linear_world(n, seed=seed)
+    task = (windows.actions[:, 0] % 2).astype(np.int32)
+    return PlanningSet(windows.obs, windows.actions, task, windows.video, windows.action_names, ("even", "odd", "none"),
+                       windows.video_names)  # fmt: skip
+
+
+def test_the_task_classifier_reads_the_task_and_its_probabilities_are_calibrated_on_validation():
+    train, val, test = task_world(400, 0), task_world(200, 1), task_world(200, 2)
+    classifier, chosen = readouts.fit_task_classifier(train, val, (1e-3, 0.1, 10.0))
+    log_probs = classifier.log_probs_of(test)
+    assert log_probs.shape == (200, 3) and np.allclose(np.exp(log_probs).sum(1), 1, atol=1e-5)
+    assert (log_probs.argmax(1) == test.task).mean() > 0.9
+    assert chosen["temperature"] in readouts.metrics.TEMPERATURES and chosen["alpha"] in (1e-3, 0.1, 10.0)
+    allowed = readouts.task_actions(train)
+    assert allowed[0, [0, 2, 4]].all() and allowed[1, [1, 3]].all() and not allowed[2].any()
+    assert all(allowed[t, a].all() for t, a in zip(train.task, train.actions, strict=True))  # every training plan

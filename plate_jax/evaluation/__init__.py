@@ -7,6 +7,7 @@ trains (or resumes) the DDN baseline with the same loop, and hands them to the t
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import ml_collections
@@ -14,17 +15,24 @@ import ml_collections
 from plate_jax import planning
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
-from plate_jax.evaluation import feature_worlds, reaching
+from plate_jax.evaluation import feature_worlds, predictions, protocols, reaching
 from plate_jax.models import Trained, make_model
+from plate_jax.reports import checkpoint_suffix, tables
 from plate_jax.steps import TrainState, create_train_states, first_step, unstack
 from plate_jax.training import train_and_evaluate
 from plate_jax.workdir import check_model, check_split
 
 
-def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint: str | int = "best") -> dict:
+def evaluate(
+    config: ml_collections.ConfigDict, workdir: str | Path, checkpoint: str | int = "best", protocol: str = "plate"
+) -> dict:
     """Table I or II for the run in workdir at `checkpoint` ('best', 'latest' or a step), on the split it was trained
-    on: results.json's content (another checkpoint's file is named by reports.checkpoint_suffix)."""
+    on: results.json's content (another checkpoint's file is named by reports.checkpoint_suffix). Table I is also
+    printed under `protocol` (evaluation.protocols) and written as results_PROTOCOL.md when it is not plate's."""
     workdir = Path(workdir)
+    protocols.check(protocol)
+    if protocol != "plate" and config.data.source == "ur5":
+        raise ValueError(f"--protocol {protocol} is for Table I (feature worlds); the UR5 table has none")
     check_eval(config.eval)
     check_model(config, workdir)  # before the data load, which can take a minute
     data = load_datasets(config.data)
@@ -36,7 +44,45 @@ def evaluate(config: ml_collections.ConfigDict, workdir: str | Path, checkpoint:
     ddn = trained_ddn(config, workdir / "ddn", data) if config.eval.ddn else None
     if config.data.source == "ur5":
         return reaching.run(config, workdir, data, plate, ddn, checkpoint)
-    return feature_worlds.run(config, workdir, data, plate, ddn, checkpoint)
+    results = feature_worlds.run(config, workdir, data, plate, ddn, checkpoint)
+    if protocol != "plate":
+        _protocol_table(workdir, checkpoint, protocol)
+    return results
+
+
+def rescore(workdir: str | Path, checkpoint: str | int = "best", protocol: str = "plate") -> dict:
+    """Every metric of Table I again from WORKDIR/predictions.npz alone (no data, no model), printed (under
+    `protocol`), and checked against the results.json that evaluate wrote beside it: returns the recomputed results
+    and raises a ValueError naming the values that differ."""
+    workdir, suffix = Path(workdir), checkpoint_suffix(checkpoint)
+    protocols.check(protocol)
+    saved = predictions.read(workdir / f"predictions{suffix}.npz")
+    results = json.loads(json.dumps(feature_worlds.score(saved)))
+    print(tables.table_i(results) if protocol == "plate" else protocols.table(saved, protocol))
+    recorded_path = workdir / f"results{suffix}.json"
+    if recorded_path.is_file():
+        differences = _differences(results, json.loads(recorded_path.read_text()), "results")
+        if differences:
+            raise ValueError(f"{len(differences)} values differ from {recorded_path}: " + "; ".join(differences[:5]))
+        print(f"every number of {recorded_path} reproduced from {workdir / f'predictions{suffix}.npz'}")
+    return results
+
+
+def _protocol_table(workdir: Path, checkpoint: str | int, protocol: str) -> None:
+    suffix = checkpoint_suffix(checkpoint)
+    table = protocols.table(predictions.read(workdir / f"predictions{suffix}.npz"), protocol)
+    (workdir / f"results{suffix}_{protocol}.md").write_text(table)
+    print(table)
+
+
+def _differences(a, b, where: str) -> list[str]:
+    """Where two JSON values differ (exactly: a rescore recomputes the same floats)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        keys = list(dict.fromkeys([*a, *b]))
+        return [d for key in keys for d in _differences(a.get(key), b.get(key), f"{where}.{key}")]
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [d for i, (x, y) in enumerate(zip(a, b, strict=True)) for d in _differences(x, y, f"{where}[{i}]")]
+    return [] if a == b or (a != a and b != b) else [f"{where}: {a!r} against {b!r}"]
 
 
 def check_eval(e: ml_collections.ConfigDict) -> None:

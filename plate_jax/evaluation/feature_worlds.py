@@ -10,17 +10,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import ml_collections
 import numpy as np
 
 from plate_jax import baselines, metrics, planning
 from plate_jax.data import Datasets
+from plate_jax.evaluation import predictions
 from plate_jax.models import Trained
-from plate_jax.readouts import fit_mlp, fit_ridge
-from plate_jax.reports import figures, tables
+from plate_jax.readouts import fit_mlp, fit_ridge, fit_task_classifier, task_actions
+from plate_jax.reports import checkpoint_suffix, figures, tables
 
 RIDGE, MLP = "Ridge read-out of (o_1, o_g)", "MLP read-out of (o_1, o_g)"
+VITERBI = f"{MLP} + prior, Viterbi"
 
 
 def run(
@@ -31,20 +34,35 @@ def run(
     ddn: Trained | None,
     checkpoint: str | int,
 ) -> dict:
-    """Table I for PlaTe's `checkpoint` and DDN (or None): results.json's content, written with results.md and the
-    figures. With several seeds, a PlaTe or DDN row is the seeds' mean, and the seeds' ensemble has rows of its own."""
+    """Table I for PlaTe's `checkpoint` and DDN (or None): results.json's content, written with results.md, the
+    figures and every planner's test plans (predictions.npz, from which `score` recomputes the results alone). With
+    several seeds, a PlaTe or DDN row is the seeds' mean, and the seeds' ensemble has rows of its own."""
+    saved = predict(config, data, plate, ddn, checkpoint)
+    predictions.write(workdir / f"predictions{checkpoint_suffix(checkpoint)}.npz", saved)
+    results = score(saved)
+    tables.write(workdir, results, tables.table_i(results), checkpoint)
+    test, headline = data.test, saved.meta["headline"]
+    shown = saved.plans[headline] if saved.plans[headline].ndim == 2 else saved.plans[headline][0]
+    figures.write_all(workdir, test, shown, headline, config.eval.num_examples, checkpoint)
+    figures.write_reliability(workdir, results["plan_probabilities"], checkpoint)
+    return results
+
+
+def predict(config, data: Datasets, plate: Trained, ddn: Trained | None, checkpoint) -> predictions.Predictions:
+    """Every planner's test plans, PlaTe's beams and the true plans' log-probabilities, with the settings chosen on
+    validation (never on test)."""
     e, (train, val, test) = config.eval, (data.train, data.val, data.test)
-    num_seeds = len(plate.seeds)
+    num_seeds, batch_size = len(plate.seeds), config.train.eval_batch_size
 
     def run_planner(planner: Trained, windows, **options) -> np.ndarray:
         """Plans [N, T] of one seed, [S, N, T] of several."""
-        plans = [planning.plan_set(planner.model, variables, windows, batch_size=config.train.eval_batch_size,
-                                   **options) for variables in planner.seeds]  # fmt: skip
+        plans = [planning.plan_set(planner.model, variables, windows, batch_size=batch_size, **options)
+                 for variables in planner.seeds]  # fmt: skip
         return plans[0] if len(plans) == 1 else np.stack(plans)
 
     def run_ensemble(windows, **options) -> np.ndarray:
         model, variables = plate.ensemble
-        return planning.plan_set(model, variables, windows, batch_size=config.train.eval_batch_size, **options)
+        return planning.plan_set(model, variables, windows, batch_size=batch_size, **options)
 
     prior = jnp.asarray(planning.transition_log_prior(train.actions, train.num_actions))
     k = max(e.beam_sizes)
@@ -76,6 +94,21 @@ def run(
         (f"PlaTe, beam {k} + prior", f"PlaTe, beam {k}"),
         (f"PlaTe, beam {k} + prior", "PlaTe, greedy"),
     ]
+    meta = {"task_classifier": None}
+    if len(train.task_names) > 1:  # task-aware search, with a task classifier of (o_1, o_g)
+        classifier, meta["task_classifier"] = fit_task_classifier(train, val, e.ridge_alphas)
+        allowed = jnp.asarray(task_actions(train))
+        val_tasks, test_tasks = classifier.log_probs_of(val), classifier.log_probs_of(test)
+        top_ks = sorted({min(m, len(train.task_names)) for m in e.task_top_ks})
+        meta["task_classifier"]["validation_sr"] = []
+        for m in top_ks:
+            options = {"beam_size": k, "task_actions": allowed, "task_top_k": m}
+            name = f"PlaTe, beam {k}, task-aware (top {m} task{'s' if m > 1 else ''})"
+            val_plans = run_planner(plate, val, per_window={"task_log_probs": val_tasks}, **options)
+            meta["task_classifier"]["validation_sr"].append([m, metrics.compute(val_plans, val.actions)["sr"]])
+            plans[name] = run_planner(plate, test, per_window={"task_log_probs": test_tasks}, **options)
+            comparisons += [(name, f"PlaTe, beam {k}"), (name, headline), (name, f"PlaTe, beam {k} + prior")]
+        predicted_task = test_tasks.argmax(1)
     if num_seeds > 1:
         ensemble = f"PlaTe, ensemble of {num_seeds}"
         plans[f"{ensemble}, greedy"] = run_ensemble(test, beam_size=1)
@@ -90,58 +123,145 @@ def run(
         plans["DDN, greedy"] = run_planner(ddn, test, beam_size=1)
         plans[f"DDN, beam {k}"] = run_planner(ddn, test, beam_size=k)
         comparisons += [(headline, f"DDN, beam {k}"), ("PlaTe, greedy", "DDN, greedy")]
-    readouts = {}
     if e.readouts:
         ridge, alpha, ridge_val = fit_ridge(train, val, e.ridge_alphas)
         mlp, mlp_val = fit_mlp(train, val, **e.mlp, seed=config.seed)
         plans[RIDGE] = ridge.plans(test)
         plans[MLP] = mlp.plans(test)
-        readouts = {
+        meta["readouts"] = {
             "ridge": {"alpha": alpha, "validation_sr": [[a, sr] for a, sr in ridge_val.items()]},
             "mlp": {"epochs": len(mlp_val), "best_epoch": int(np.argmax(mlp_val)) + 1, "validation_sr": mlp_val},
         }
         comparisons += [(headline, RIDGE), (headline, MLP)]
+        # the MLP's per-position log-probabilities with the transition prior: a first-order scorer, decoded exactly
+        unary = {name: jax.nn.log_softmax(mlp.scores(w.obs[:, 0], w.obs[:, -1]), -1)
+                 for name, w in (("val", val), ("test", test))}  # fmt: skip
+        viterbi_val = {w: metrics.compute(planning.viterbi(unary["val"], prior, w)[0], val.actions)["sr"]
+                       for w in (0.0, *sorted(e.prior_weights))}  # fmt: skip
+        viterbi_weight = max(viterbi_val, key=viterbi_val.get)
+        meta["viterbi"] = {"prior_weight": viterbi_weight, "validation_sr": [[w, sr] for w, sr in viterbi_val.items()]}
+        plans[VITERBI] = np.asarray(planning.viterbi(unary["test"], prior, viterbi_weight)[0])
+        beams = planning.first_order_beams(unary["test"], prior, viterbi_weight, beam_size=k)
+        plans[f"{MLP} + prior, beam {k}"] = np.asarray(beams.actions[:, 0])
+        comparisons += [(VITERBI, MLP)]
     plans["Retrieval (RB)"] = baselines.retrieval_plans(train, test)
     plans["Most frequent T-gram"] = baselines.most_frequent_plans(train, test)
     plans["Most frequent T-gram of the true task (oracle)"] = baselines.most_frequent_plans(train, test, by_task=True)
     plans["Random"] = baselines.random_plans(train, test, seed=config.seed)
 
+    # plan-level probabilities: the beams of PlaTe at beam K (the ensemble's with several seeds), calibrated on val
+    model, variables = plate.ensemble if num_seeds > 1 else (plate.model, plate.seeds[0])
+    val_beams = planning.plan_set(model, variables, val, batch_size=batch_size, beam_size=k, beams=True)
+    test_beams = planning.plan_set(model, variables, test, batch_size=batch_size, beam_size=k, beams=True)
+    temperature = metrics.fit_temperature(val_beams.log_prob, (val_beams.actions[:, 0] == val.actions).all(-1))
+    arrays = {
+        "beam_actions": test_beams.actions,
+        "beam_log_prob": test_beams.log_prob,
+        "true_log_prob": planning.plan_set_log_prob(model, variables, test, batch_size=batch_size),
+    }
+    if meta["task_classifier"] is not None:
+        arrays["task_log_probs"] = test_tasks
+        arrays["predicted_task"] = predicted_task
+    meta.update(
+        {
+            "checkpoint": {"which": checkpoint, "step": plate.step, "ddn_best_step": None if ddn is None else ddn.step},
+            "headline": headline,
+            "beam_size": k,
+            "num_actions": train.num_actions,
+            "first_seed": config.seed,
+            "miou_batch_size": e.miou_batch_size,
+            "level": e.level,
+            "num_resamples": e.num_resamples,
+            "seed": config.seed,
+            "comparisons": comparisons,
+            "chosen_on_validation": {"beam_size": k, "prior_weight": weight, "max_discrepancy": bound},
+            "validation_sr": {
+                key: value if key == "none" else [[x, sr] for x, sr in value.items()] for key, value in sweep.items()
+            },
+            "calibration": {
+                "planner": "ensemble" if num_seeds > 1 else "PlaTe",
+                "beam_size": k,
+                "temperature": temperature,
+            },
+            "data": {key: config.data[key] for key in ("source", "split", "vocabulary")},
+        }
+    )
+    return predictions.Predictions.of_test(test, plans, arrays, meta)
+
+
+def score(saved: predictions.Predictions) -> dict:
+    """results.json's content from saved predictions alone: every planner's metrics with bootstrap intervals over
+    test videos, the paired differences, the seeds' rows, the plan-level probabilities and the task classifier's
+    accuracy (what was chosen on validation is copied from the predictions' meta)."""
+    m, plans, gt_NxT = saved.meta, saved.plans, saved.true_actions
     methods, differences = metrics.planner_table(
         plans,
-        test.actions,
-        comparisons,
-        groups=test.video,
-        batch_size=e.miou_batch_size,
-        num_resamples=e.num_resamples,
-        level=e.level,
-        seed=config.seed,
+        gt_NxT,
+        [tuple(pair) for pair in m["comparisons"]],
+        groups=saved.video,
+        batch_size=m["miou_batch_size"],
+        num_resamples=m["num_resamples"],
+        level=m["level"],
+        seed=m["seed"],
     )
     for row in methods:
         if row["method"].startswith("PlaTe"):
             row["differs_from_greedy"] = float(np.mean((plans[row["method"]] != plans["PlaTe, greedy"]).any(-1)))
     results = {
-        "checkpoint": {"which": checkpoint, "step": plate.step, "ddn_best_step": None if ddn is None else ddn.step},
-        "horizon": test.horizon,
-        "test_windows": len(test),
-        "test_videos": len(np.unique(test.video)),
-        "miou_batch_size": e.miou_batch_size,
-        "level": e.level,
-        "num_resamples": e.num_resamples,
-        "chosen_on_validation": {"beam_size": k, "prior_weight": weight, "max_discrepancy": bound},
-        "validation_sr": {
-            key: value if key == "none" else [[x, sr] for x, sr in value.items()] for key, value in sweep.items()
-        },
+        "checkpoint": m["checkpoint"],
+        "horizon": gt_NxT.shape[1],
+        "test_windows": len(gt_NxT),
+        "test_videos": len(np.unique(saved.video)),
+        "miou_batch_size": m["miou_batch_size"],
+        "level": m["level"],
+        "num_resamples": m["num_resamples"],
+        "chosen_on_validation": m["chosen_on_validation"],
+        "validation_sr": m["validation_sr"],
         "methods": methods,
         "comparisons": differences,
+        "plan_probabilities": plan_probabilities(saved),
     }
-    if readouts:
-        results["readouts"] = readouts
-    if num_seeds > 1:
-        results["seeds"] = seed_rows(plans, test.actions, config.seed, e.level)
-    tables.write(workdir, results, tables.table_i(results), checkpoint)
-    shown = plans[headline] if num_seeds == 1 else plans[headline][0]
-    figures.write_all(workdir, test, shown, headline, e.num_examples, checkpoint)
+    if "readouts" in m:
+        results["readouts"] = m["readouts"]
+        k = m["beam_size"]
+        agree = float((plans[VITERBI] == plans[f"{MLP} + prior, beam {k}"]).all(-1).mean())
+        results["viterbi"] = {**m["viterbi"], f"beam_{k}_agrees": agree}
+    if m["task_classifier"] is not None:
+        right = saved.arrays["predicted_task"] == saved.true_task
+        results["task_classifier"] = {**m["task_classifier"], "test_accuracy": float(right.mean())}
+    if any(np.ndim(p) == 3 for p in plans.values()):
+        results["seeds"] = seed_rows(plans, gt_NxT, m["first_seed"], m["level"])
     return results
+
+
+def plan_probabilities(saved: predictions.Predictions) -> dict:
+    """Top-K SR, the true plan's NLL, the best beam's calibration (its model probability, and its probability among
+    the K beams at the temperature fitted on validation) and PDPP's probabilistic metrics on the beams, with
+    bootstrap intervals over test videos (the table's resamples)."""
+    m, a, gt_NxT = saved.meta, saved.arrays, saved.true_actions
+    beams, log_prob = a["beam_actions"], a["beam_log_prob"]
+    correct_N = (beams[:, 0] == gt_NxT).all(-1)
+    weights = metrics.beam_probabilities(log_prob, m["calibration"]["temperature"])
+    confidence = {"model": np.exp(log_prob[:, 0]), "calibrated": weights[:, 0]}
+    per_sample = {
+        "top_k_sr": metrics.top_k_success(beams, gt_NxT, np.isfinite(log_prob)).astype(float),
+        "true_plan_nll": -a["true_log_prob"].astype(np.float64),
+        **metrics.plan_distribution(beams, weights, gt_NxT, m["num_actions"]),
+    }
+    indices = metrics.resample_indices(
+        len(gt_NxT), groups=saved.video, num_resamples=m["num_resamples"], seed=m["seed"]
+    )
+    out = {**m["calibration"], "greedy_sr_of_the_beams": float(correct_N.mean())}
+    for key, values in per_sample.items():
+        out[key] = float(values.mean())
+        out[f"{key}_interval"] = metrics.interval(np.array([values[i].mean() for i in indices]), m["level"])
+    for key, conf in confidence.items():
+        out[f"ece_{key}"] = metrics.expected_calibration_error(conf, correct_N)
+        resampled = [metrics.expected_calibration_error(conf[i], correct_N[i]) for i in indices]
+        out[f"ece_{key}_interval"] = metrics.interval(np.array(resampled), m["level"])
+        bins = metrics.calibration_bins(conf, correct_N)
+        out[f"reliability_{key}"] = {k: [None if x != x else x for x in v.tolist()] for k, v in bins.items()}
+    return out
 
 
 def seed_rows(plans: dict[str, np.ndarray], gt_NxT: np.ndarray, first_seed: int, level: float) -> dict:

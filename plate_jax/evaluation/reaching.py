@@ -86,7 +86,5 @@ def run(
     }
     tables.write(workdir, results, tables.table_ii(results), checkpoint)
     episodes, appearances, positions = shown["training"]
-    figures.write_reaching(
-        workdir, episodes, appearances, positions, setup.image_size, e.num_examples, checkpoint
-    )
+    figures.write_reaching(workdir, episodes, appearances, positions, setup.image_size, e.num_examples, checkpoint)
     return results

@@ -130,3 +130,31 @@ def plans_figure(test: PlanningSet, plans_NxT: np.ndarray, planner: str, num_exa
     fig.savefig(out, dpi=120)
     plt.close(fig)
     return out
+
+
+def write_reliability(workdir: Path, plan_probabilities: dict, checkpoint: str | int) -> Path | None:
+    """WORKDIR/figures/reliability.png (named by checkpoint_suffix): the best beam's accuracy against its
+    confidence, by bin, for its model probability and its calibrated probability among the beams."""
+    out = _figures_dir(workdir)
+    if out is None:
+        return None
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.8))
+    for ax, key in zip(axes, ("model", "calibrated"), strict=True):
+        bins = plan_probabilities[f"reliability_{key}"]
+        count, confidence, accuracy = (np.asarray(bins[k], float) for k in ("count", "confidence", "accuracy"))
+        edges = np.linspace(0, 1, len(count) + 1)
+        full = count > 0
+        ax.bar(edges[:-1][full], accuracy[full], width=1 / len(count), align="edge", alpha=0.6, label="accuracy")
+        ax.plot(confidence[full], accuracy[full], "o", color="black", markersize=3, label="bin mean confidence")
+        ax.plot([0, 1], [0, 1], "--", color="grey", linewidth=1)
+        ece = plan_probabilities[f"ece_{key}"]
+        ax.set(xlim=(0, 1), ylim=(0, 1), xlabel="confidence of the best beam", ylabel="share right",
+               title=f"{key} (ECE {100 * ece:.1f} %)")  # fmt: skip
+        ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    path = out / f"reliability{checkpoint_suffix(checkpoint)}.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return _printed([path])[0]

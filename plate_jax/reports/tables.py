@@ -87,6 +87,21 @@ def table_i(results: dict) -> str:
         ridge, mlp = results["readouts"]["ridge"], results["readouts"]["mlp"]
         lines += ["", f"Read-outs, chosen on validation SR: ridge penalty alpha = {ridge['alpha']} (lambda = alpha N); "
                   f"MLP stopped at epoch {mlp['best_epoch']} of {mlp['epochs']}."]  # fmt: skip
+    if "viterbi" in results:
+        v = results["viterbi"]
+        agree = next(value for key, value in v.items() if key.endswith("_agrees"))
+        lines += ["", f"Viterbi on the MLP read-out's log-probabilities with the prior at weight {v['prior_weight']} "
+                  f"(chosen on validation SR): exact; beam search on the same scores finds the same plan on "
+                  f"{100 * agree:.1f} % of the test windows."]  # fmt: skip
+    if "task_classifier" in results:
+        c = results["task_classifier"]
+        chosen = ", ".join(f"top {m}: {100 * sr:.2f}" for m, sr in c["validation_sr"])
+        lines += ["", f"Task classifier (ridge on (o_1, o_g), alpha = {c['alpha']}, softmax temperature "
+                  f"{c['temperature']:.3g}, both chosen on validation): test accuracy "
+                  f"{100 * c['test_accuracy']:.2f} %. "
+                  f"Validation SR % of task-aware search: {chosen}."]  # fmt: skip
+    if "plan_probabilities" in results:
+        lines += ["", plan_probability_table(results["plan_probabilities"], level)]
     if "seeds" in results:
         lines += ["", f"Each seed's test SR %, and the seeds' mean [{level}% Student-t interval across seeds]:", ""]
         seeds = [entry["seed"] for entry in next(iter(results["seeds"].values()))["per_seed"]]
@@ -97,3 +112,25 @@ def table_i(results: dict) -> str:
             cells = " | ".join(f"{100 * m['sr']:.2f}" for m in entry["per_seed"])
             lines.append(f"| {name} | {cells} | {100 * entry['sr']['mean']:.2f} [{100 * low:.2f}, {100 * high:.2f}] |")
     return "\n".join(lines) + "\n"
+
+
+def plan_probability_table(p: dict, level: int) -> str:
+    """The plan-level probabilities of PlaTe's beams (feature_worlds.plan_probabilities)."""
+
+    def cell(key, scale=100.0, digits=2):
+        low, high = p[f"{key}_interval"]
+        return f"{scale * p[key]:.{digits}f} [{scale * low:.{digits}f}, {scale * high:.{digits}f}]"
+
+    planner = "the seeds' ensemble" if p["planner"] == "ensemble" else "PlaTe"
+    return "\n".join([
+        f"Plan-level probabilities of {planner} at beam {p['beam_size']} (no prior) [{level}% bootstrap interval]. "
+        f"Calibrated: the best beam's probability among the {p['beam_size']} beams renormalised at temperature "
+        f"{p['temperature']:.3g} (fitted on validation).",
+        "",
+        f"| best beam SR % | top-{p['beam_size']} SR % | true plan NLL (nats) | ECE %, model probability | "
+        "ECE %, calibrated | mode precision % | mode recall % | KL | NLL (histograms) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"| {100 * p['greedy_sr_of_the_beams']:.2f} | {cell('top_k_sr')} | {cell('true_plan_nll', 1.0, 3)} | "
+        f"{cell('ece_model')} | {cell('ece_calibrated')} | {cell('mode_precision')} | {cell('mode_recall')} | "
+        f"{cell('kl', 1.0, 3)} | {cell('nll', 1.0, 3)} |",
+    ])  # fmt: skip
