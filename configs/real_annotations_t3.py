@@ -5,9 +5,10 @@ crosstask_release/ under --config.data.root) with generated 3200-d features, the
     python evaluate.py --config configs/real_annotations_t3.py --config.data.root=DATA_ROOT --workdir workdirs/ra_t3
 
 The features (8.5 GB) are generated into the cache (plate_jax.data.cache_root) on first use (about a minute).
-Expected with the recipe (the default), one seed: test SR PlaTe greedy 51.4 %, beam 10 51.6 %, beam 10 + prior
-51.3 %; DDN (beam 10) 18.7 %; ridge read-out 45.6 %, MLP read-out 35.6 %, retrieval 0.6 %, random 0.0 %. Training
-about 18 minutes on 2 busy cores. With `:plain` (the settings before the recipe): PlaTe greedy 14.9 %, beam 10 +
+Expected with the recipe (the default), one seed: test SR PlaTe greedy 50.8 %, beam 10 51.1 %, beam 10 + prior
+51.2 %, task-aware beam 10 51.1 %; DDN (beam 10) 19.0 %; ridge read-out 45.6 %, MLP read-out 35.4 % (with the prior,
+Viterbi 37.0 %), retrieval 0.6 %, random 0.0 %; top-10 SR 92.1 %, calibrated ECE 4.4 %. Training about 28 minutes
+and evaluation about 15 on 2 busy cores. With `:plain` (the settings before the recipe): PlaTe greedy 14.9 %, beam 10 +
 prior 17.8 %.
 """
 

@@ -5,9 +5,10 @@ crosstask_release/ under --config.data.root) with generated 3200-d features, the
     python evaluate.py --config configs/real_annotations_t4.py --config.data.root=DATA_ROOT --workdir workdirs/ra_t4
 
 The features (8.5 GB) are generated into the cache (plate_jax.data.cache_root) on first use (about a minute).
-Expected with `:plain` (the settings before the recipe; the default recipe is in experiments/results/recipe.md), on
-a 2-core CPU: training about 5 minutes, evaluation about 3.5 (DDN's training included). Test SR: PlaTe greedy 6.3 %,
-beam 10 6.4 %, beam 10 + prior 7.8 %; DDN (beam 10) 3.8 %, retrieval 0.3 %, random 0.0 %.
+Expected with the recipe (the default), one seed: test SR PlaTe greedy 27.3 %, beam 10 28.7 %, beam 10 + prior
+27.8 %, task-aware beam 10 28.6 %; DDN (beam 10) 9.3 %; ridge read-out 22.1 %, MLP read-out 14.9 % (with the prior,
+Viterbi 17.4 %), retrieval 0.3 %, random 0.0 %; top-10 SR 69.6 %. Training about 30 minutes and evaluation about 15
+on 2 busy cores. With `:plain` (the settings before the recipe): PlaTe greedy 6.3 %, beam 10 + prior 7.8 %.
 """
 
 from plate_jax.config import real_annotations_config

@@ -3,9 +3,10 @@
     python train.py --config configs/synthetic_t3.py --workdir workdirs/synthetic_t3
     python evaluate.py --config configs/synthetic_t3.py --workdir workdirs/synthetic_t3
 
-Expected with the recipe (the default), one seed: test SR PlaTe greedy 56.2 %, beam 10 56.8 %, beam 10 + prior
-54.6 %; DDN (beam 10) 27.4 %; ridge read-out 51.0 %, MLP read-out 31.2 %, retrieval 2.5 %, random 0.0 %. Greedy
-accuracy 81.2 %, per-sample mIoU 81.1 %. Training about 8 minutes on 2 cores. `:plain` (the settings before the
+Expected with the recipe (the default), one seed: test SR PlaTe greedy 56.4 %, beam 10 56.8 %, beam 10 + prior
+55.5 %, task-aware beam 10 56.8 %; DDN (beam 10) 27.4 %; ridge read-out 51.0 %, MLP read-out 25.7 % (with the prior,
+Viterbi 33.9 %), retrieval 2.5 %, random 0.0 %; top-10 SR 88.6 %. Greedy accuracy 81.6 %, per-sample mIoU 81.1 %.
+Training about 8 minutes on 2 cores (12 on 2 busy ones). `:plain` (the settings before the
 recipe): PlaTe greedy 22.4 %.
 """
 
