@@ -3,9 +3,10 @@
     python train.py --config configs/synthetic_t4.py --workdir workdirs/synthetic_t4
     python evaluate.py --config configs/synthetic_t4.py --workdir workdirs/synthetic_t4
 
-Expected with the recipe (the default), one seed, on a 2-core CPU: training about 11 minutes. Test SR: PlaTe greedy
-28.8 %, beam 10 30.4 %, beam 10 + prior 31.3 %; DDN (beam 10) 15.6 %; ridge read-out 32.1 %, MLP read-out 11.7 %,
-retrieval 1.4 %, random 0.0 %. Greedy accuracy 64.8 %, per-sample mIoU 78.5 %. `:plain` (the settings before the
+Expected with the recipe (the default), one seed, on a 2-core CPU: training about 11 minutes (15 on 2 busy cores).
+Test SR: PlaTe greedy 32.6 %, beam 10 33.4 %, beam 10 + prior 33.0 %, task-aware beam 10 33.2 %; DDN (beam 10)
+16.3 %; ridge read-out 32.1 %, MLP read-out 15.5 % (with the prior, Viterbi 23.2 %), retrieval 1.4 %, random 0.0 %;
+top-10 SR 71.1 %. Greedy accuracy 66.9 %, per-sample mIoU 79.3 %. `:plain` (the settings before the
 recipe): PlaTe greedy 13.6 %, beam 10 + prior 16.2 %.
 """
 
