@@ -6,11 +6,15 @@ Training (training.train_and_evaluate, process 0) records what planning needs be
                                 observations' shape and dtype, and the vocabulary's step names (action id -> name)
     WORKDIR/planner_prior.npz   log_prior [V+1, V]: planning.transition_log_prior of the training plans, the prior
                                 evaluate.py uses
+    WORKDIR/planner_tasks.npz   with several tasks: the task classifier of (o_1, o_g) evaluate.py fits
+                                (readouts.fit_task_classifier) and each task's actions (readouts.task_actions), for
+                                task-aware search (task_top_k)
 The parameters come from the checkpoint (checkpointing.Checkpoints.read), checked against the shapes the recorded
 model config gives. The search options default to those evaluate.py chose on validation for the same checkpoint
 step (chosen_on_validation in WORKDIR/results.json, or results_latest.json / results_stepN.json for another
 checkpoint): the largest beam, the prior weight and the discrepancy bound, evaluate.py's row "PlaTe, beam K,
-discrepancy <= D + prior"; without one, greedy (beam 1), no prior, no discrepancy constraint.
+discrepancy <= D + prior"; without one, greedy (beam 1), no prior, no discrepancy constraint. Task-aware search is
+off by default (task_top_k 0), as in that row.
 """
 
 from __future__ import annotations
@@ -29,20 +33,22 @@ import numpy as np
 from plate_jax import planning
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.models import Ensemble, make_model
+from plate_jax.readouts import Readout, TaskClassifier, fit_task_classifier, task_actions
 from plate_jax.reports import checkpoint_suffix
 
-SPEC, PRIOR = "planner.json", "planner_prior.npz"
+SPEC, PRIOR, TASKS = "planner.json", "planner_prior.npz", "planner_tasks.npz"
 FORMAT = 1
 
 
 @dataclasses.dataclass(frozen=True)
 class SearchOptions:
-    """Planner's default search options (see planning.beam_search): max_discrepancy None is off, prior_weight 0 no
-    prior."""
+    """Planner's default search options (see planning.beam_search and planning.plan): max_discrepancy None is off,
+    prior_weight 0 no prior, task_top_k 0 task-blind (k > 0: the k likeliest tasks of the task classifier)."""
 
     beam_size: int = 1
     max_discrepancy: float | None = None
     prior_weight: float = 0.0
+    task_top_k: int = 0
 
 
 @flax.struct.dataclass
@@ -66,6 +72,8 @@ class Planner:
     obs_shape: tuple[int, ...] = flax.struct.field(pytree_node=False)
     obs_dtype: str = flax.struct.field(pytree_node=False)  # the training observations' dtype (float32, uint8)
     step: int = flax.struct.field(pytree_node=False)  # the checkpoint's training step
+    task_classifier: TaskClassifier | None = None  # p(task | o_1, o_g); None for a world of one task
+    task_actions: jax.Array | None = None  # [C, V] bool: the actions of each task's training plans
 
     def __call__(
         self,
@@ -75,15 +83,18 @@ class Planner:
         beam_size: int | None = None,
         max_discrepancy: float | None = None,
         prior_weight: float | jax.Array | None = None,
+        task_top_k: int | None = None,
         horizon: int | None = None,
     ) -> planning.Plan:
         """The plan from obs_start to obs_goal (see the class). Each option left None is the planner's (`options`,
-        `horizon`); max_discrepancy=math.inf turns a recorded bound off, prior_weight=0.0 the prior."""
+        `horizon`); max_discrepancy=math.inf turns a recorded bound off, prior_weight=0.0 the prior, task_top_k=0
+        task-aware search."""
         o = self.options
         beam_size = o.beam_size if beam_size is None else beam_size
         max_discrepancy = o.max_discrepancy if max_discrepancy is None else max_discrepancy
         max_discrepancy = None if max_discrepancy == float("inf") else max_discrepancy
         prior_weight = o.prior_weight if prior_weight is None else prior_weight
+        task_top_k = o.task_top_k if task_top_k is None else task_top_k
         no_prior = isinstance(prior_weight, int | float) and prior_weight == 0  # as evaluation plans without one
         obs_start, obs_goal = jnp.asarray(obs_start), jnp.asarray(obs_goal)
         single = obs_start.shape == self.obs_shape
@@ -92,14 +103,20 @@ class Planner:
                 f"obs_start {obs_start.shape} and obs_goal {obs_goal.shape} must both be {self.obs_shape} (one "
                 f"problem) or [B, *{self.obs_shape}] (a batch), the trained observations' shape"
             )
+        obs_start, obs_goal = (obs_start[None], obs_goal[None]) if single else (obs_start, obs_goal)
         search = {} if max_discrepancy is None else {"max_discrepancy": max_discrepancy}
         if not no_prior:
             search.update(log_prior=self.log_prior, prior_weight=prior_weight)
+        if task_top_k:
+            if self.task_classifier is None:
+                raise ValueError("task_top_k: this planner has no task classifier (its training set has one task)")
+            search.update(task_log_probs=self.task_classifier.log_probs(obs_start, obs_goal),
+                          task_actions=self.task_actions, task_top_k=task_top_k)  # fmt: skip
         result = planning.plan(  # options at their defaults are left out: plan's compiled form for them is reused
             self.model,
             self.variables,
-            obs_start[None] if single else obs_start,
-            obs_goal[None] if single else obs_goal,
+            obs_start,
+            obs_goal,
             horizon=self.horizon if horizon is None else horizon,
             beam_size=beam_size,
             **search,
@@ -125,9 +142,10 @@ class Planner:
 
 
 def record(config: ml_collections.ConfigDict, workdir: str | Path, data) -> None:
-    """Write WORKDIR/planner.json and planner_prior.npz from the config and the loaded datasets (data.train's step
-    names, observations and plans); process 0 only. train_and_evaluate calls it; a run trained before it did can get
-    them from `record(config, workdir, plate_jax.data.load_datasets(config.data))`."""
+    """Write WORKDIR/planner.json, planner_prior.npz and (several tasks) planner_tasks.npz from the config and the
+    loaded datasets (data.train's step names, observations and plans; the task classifier's penalty is chosen on
+    data.val); process 0 only. train_and_evaluate calls it; a run trained before it did can get them from
+    `record(config, workdir, plate_jax.data.load_datasets(config.data))`."""
     if jax.process_index() != 0:
         return
     workdir, train = Path(workdir), data.train
@@ -145,6 +163,13 @@ def record(config: ml_collections.ConfigDict, workdir: str | Path, data) -> None
     }
     prior = planning.transition_log_prior(train.actions, train.num_actions, smoothing=1.0)
     _write(workdir / PRIOR, lambda path: np.savez(path, log_prior=prior))
+    if len(train.task_names) > 1:
+        classifier, _ = fit_task_classifier(train, data.val, config.eval.ridge_alphas)
+        r = classifier.readout
+        arrays = {"mean": r.mean_I, "scale": r.scale_I, "kernel": r.params["kernel"], "bias": r.params["bias"],
+                  "temperature": np.float64(classifier.temperature), "task_actions": task_actions(train)}  # fmt: skip
+        _write(workdir / TASKS, lambda path: np.savez(path, **arrays))
+        spec["tasks"] = {"file": TASKS, "names": list(train.task_names)}
     _write(workdir / SPEC, lambda path: path.write_text(json.dumps(spec, indent=2) + "\n"))
 
 
@@ -182,6 +207,7 @@ def load_planner(workdir: str | Path, checkpoint: str | int = "best", *, seed: i
         model = member
     with np.load(workdir / spec["prior"]["file"]) as prior:
         log_prior = jnp.asarray(prior["log_prior"])
+    classifier, allowed = _task_classifier(workdir, spec)
     return Planner(
         model=model,
         variables={"params": params},
@@ -192,7 +218,20 @@ def load_planner(workdir: str | Path, checkpoint: str | int = "best", *, seed: i
         obs_shape=obs_shape,
         obs_dtype=str(obs_dtype),
         step=step,
+        task_classifier=classifier,
+        task_actions=allowed,
     )
+
+
+def _task_classifier(workdir: Path, spec: dict) -> tuple[TaskClassifier | None, jax.Array | None]:
+    """The recorded task classifier and task actions; (None, None) for a run of one task."""
+    if "tasks" not in spec:
+        return None, None
+    with np.load(workdir / spec["tasks"]["file"]) as saved:
+        c = len(spec["tasks"]["names"])
+        readout = Readout(saved["mean"], saved["scale"], {"kernel": saved["kernel"], "bias": saved["bias"]}, "ridge",
+                          1, c)  # fmt: skip
+        return TaskClassifier(readout, float(saved["temperature"])), jnp.asarray(saved["task_actions"])
 
 
 def read_spec(workdir: Path) -> dict:

@@ -87,7 +87,7 @@ def _sr(readout: Readout, windows: PlanningSet) -> float:
     return float((readout.plans(windows) == windows.actions).all(1).mean())
 
 
-def _ridge_fits(x_NxI: np.ndarray, y_NxO: np.ndarray, alphas):
+def ridge_fits(x_NxI: np.ndarray, y_NxO: np.ndarray, alphas):
     """(alpha, kernel [I, O], bias [O]) of the closed-form ridge regression of y on standardised x for each penalty
     lambda = alpha * N (the features have unit variance, so alpha is scale-free)."""
     n = len(x_NxI)
@@ -109,7 +109,7 @@ def fit_ridge(train: PlanningSet, val: PlanningSet, alphas) -> tuple[Readout, fl
     x_NxI, mean, scale = _standardised(train)
     n, t, v = len(train), train.horizon, train.num_actions
     fits, validation_sr = {}, {}
-    for alpha, kernel, bias in _ridge_fits(x_NxI, np.eye(v)[train.actions].reshape(n, t * v), alphas):
+    for alpha, kernel, bias in ridge_fits(x_NxI, np.eye(v)[train.actions].reshape(n, t * v), alphas):
         fits[alpha] = Readout(mean, scale, {"kernel": kernel, "bias": bias}, "ridge", t, v)
         validation_sr[alpha] = _sr(fits[alpha], val)
     best = max(sorted(validation_sr, reverse=True), key=validation_sr.get)
@@ -143,7 +143,7 @@ def fit_task_classifier(train: PlanningSet, val: PlanningSet, alphas) -> tuple[T
     x_NxI, mean, scale = _standardised(train)
     c = len(train.task_names)
     fits, accuracy = {}, {}
-    for alpha, kernel, bias in _ridge_fits(x_NxI, np.eye(c)[train.task], alphas):
+    for alpha, kernel, bias in ridge_fits(x_NxI, np.eye(c)[train.task], alphas):
         fits[alpha] = Readout(mean, scale, {"kernel": kernel, "bias": bias}, "ridge", 1, c)
         accuracy[alpha] = float((fits[alpha].plans(val)[:, 0] == val.task).mean())
     alpha = max(sorted(accuracy, reverse=True), key=accuracy.get)

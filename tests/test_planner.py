@@ -17,7 +17,7 @@ import pytest
 from tiny import tiny_config
 
 import plate_jax
-from plate_jax import evaluation, planner, planning
+from plate_jax import evaluation, planner, planning, readouts
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
 from plate_jax.data.pipeline import LoadReport, PlanningSet
@@ -81,6 +81,30 @@ def test_loaded_planner_plans_as_evaluation_does(run, checkpoint):
         np.testing.assert_array_equal(result.score, direct.score)
         assert bool(result.valid.all())
     assert len({tuple(a) for a in reference.tolist()}) > 1  # not a constant plan
+
+
+def test_task_aware_planning_uses_the_classifier_evaluation_fits(run):
+    """task_top_k plans as plan does with evaluation's task classifier (fit on the same train and validation
+    windows) and the training plans' task actions; a one-task planner refuses it."""
+    workdir, _, config, data, loaded = run
+    model, variables, _ = evaluation_variables(config, data, workdir)
+    classifier, _ = readouts.fit_task_classifier(data.train, data.val, config.eval.ridge_alphas)
+    test = data.test
+    np.testing.assert_allclose(loaded.task_classifier.log_probs(test.obs[:, 0], test.obs[:, -1]),
+                               classifier.log_probs(test.obs[:, 0], test.obs[:, -1]), atol=1e-6)  # fmt: skip
+    np.testing.assert_array_equal(loaded.task_actions, readouts.task_actions(data.train))
+    for k in (1, 2):
+        reference = plan(model, variables, test.obs[:, 0], test.obs[:, -1], horizon=3, beam_size=3,
+                         task_log_probs=classifier.log_probs(test.obs[:, 0], test.obs[:, -1]),
+                         task_actions=jnp.asarray(readouts.task_actions(data.train)), task_top_k=k)  # fmt: skip
+        result = loaded.with_options(task_top_k=k)(test.obs[:, 0], test.obs[:, -1], beam_size=3)
+        np.testing.assert_array_equal(result.beams.actions, reference.beams.actions)
+        np.testing.assert_allclose(result.beams.score, reference.beams.score, rtol=1e-5)
+        if k == 1:  # the hard constraint: every planned action belongs to the predicted task
+            predicted = np.asarray(classifier.log_probs(test.obs[:, 0], test.obs[:, -1])).argmax(1)
+            assert np.take_along_axis(np.asarray(loaded.task_actions)[predicted], np.asarray(result.actions), 1).all()
+    with pytest.raises(ValueError, match="no task classifier"):
+        loaded.replace(task_classifier=None, task_actions=None)(test.obs[:, 0], test.obs[:, -1], task_top_k=1)
 
 
 def test_planner_runs_inside_the_users_jit_closed_over_or_as_an_argument(run):

@@ -65,16 +65,27 @@ def _planning_set(obs, actions, video, name: str) -> PlanningSet:
     )
 
 
-def demonstration_windows(
-    config: UR5Config, env: reacher.ReacherConfig, horizon: int, key, num_demos: int, name: str
-) -> tuple[PlanningSet, int]:
-    """Every window of `horizon` consecutive expert steps of `num_demos` demonstrations, and the number of
-    image-action pairs they hold."""
+def _demonstrations(config: UR5Config, env: reacher.ReacherConfig, key, num_demos: int):
+    """The seeded expert demonstrations (numpy), their appearances and the key of their render noise."""
     demo_key, appearance_key, noise_key = jax.random.split(key, 3)
     demos = jax.tree.map(
         np.asarray, jax.vmap(lambda k: reacher.demonstration(env, k))(jax.random.split(demo_key, num_demos))
     )
     appearances = _appearances(appearance_key, num_demos, held_out=False, num_distractors=config.num_distractors)
+    return demos, appearances, noise_key
+
+
+def _window_starts(lengths, horizon: int) -> list[tuple[int, int]]:
+    """(demonstration, first step) of every window of `horizon` consecutive expert steps, in the windows' order."""
+    return [(d, t) for d, length in enumerate(lengths) for t in range(length - horizon + 1)]
+
+
+def demonstration_windows(
+    config: UR5Config, env: reacher.ReacherConfig, horizon: int, key, num_demos: int, name: str
+) -> tuple[PlanningSet, int]:
+    """Every window of `horizon` consecutive expert steps of `num_demos` demonstrations, and the number of
+    image-action pairs they hold."""
+    demos, appearances, noise_key = _demonstrations(config, env, key, num_demos)
     demo_of_frame = np.concatenate([np.full(length + 1, d) for d, length in enumerate(demos.length)])
     step_of_frame = np.concatenate([np.arange(length + 1) for length in demos.length])
     frames = render_frames(
@@ -85,14 +96,12 @@ def demonstration_windows(
         config.image_size,
     )
     first_frame = np.concatenate([[0], np.cumsum(demos.length + 1)[:-1]])
-    obs, actions, video = [], [], []
-    for d, length in enumerate(demos.length):
-        for t in range(length - horizon + 1):
-            obs.append(frames[first_frame[d] + t : first_frame[d] + t + horizon + 1])
-            actions.append(demos.actions[d, t : t + horizon])
-            video.append(d)
+    starts = _window_starts(demos.length, horizon)
+    obs = [frames[first_frame[d] + t : first_frame[d] + t + horizon + 1] for d, t in starts]
+    actions = [demos.actions[d, t : t + horizon] for d, t in starts]
     shape = (0, horizon + 1, config.image_size, config.image_size, 3)
     stacked = np.stack(obs) if obs else np.zeros(shape, np.uint8)
+    video = [d for d, _ in starts]
     return _planning_set(stacked, np.reshape(actions, (-1, horizon)), video, name), int(demos.length.sum())
 
 
@@ -112,8 +121,7 @@ def evaluation_windows(config: UR5Config, env: reacher.ReacherConfig, horizon: i
     """The evaluation episodes offline, training appearances: the frames along each episode's T noise-free moves,
     ending with the goal image (the fingertip at the block)."""
     episodes, appearances = evaluation_setup(config, env, horizon)
-    paths = jax.vmap(lambda start, moves: reacher.path(env, start, moves))(episodes.start, episodes.moves)
-    positions = jnp.concatenate([episodes.start[:, None], paths], 1)  # [E, T+1, 3]
+    positions = _episode_positions(env, episodes)
     e, size = config.num_test_episodes, config.image_size
     frames = render_frames(
         np.asarray(positions).reshape(-1, 3),
@@ -123,6 +131,29 @@ def evaluation_windows(config: UR5Config, env: reacher.ReacherConfig, horizon: i
         size,
     ).reshape(e, horizon + 1, size, size, 3)
     return _planning_set(frames, np.asarray(episodes.moves), np.arange(e), "episode")
+
+
+def _episode_positions(env: reacher.ReacherConfig, episodes: reacher.Episode) -> jax.Array:
+    """[E, T+1, 3]: the fingertip at the start and after each of the episodes' noise-free moves."""
+    paths = jax.vmap(lambda start, moves: reacher.path(env, start, moves))(episodes.start, episodes.moves)
+    return jnp.concatenate([episodes.start[:, None], paths], 1)
+
+
+def window_positions(data_config, split: str) -> tuple[np.ndarray, np.ndarray]:
+    """The true scene of load()'s `split` windows, in their order, without rendering: the fingertip at each of the
+    T + 1 frames [N, T+1, 3] and the block [N, 3] (probes of what the encoder's states hold)."""
+    config, env = UR5Config(**data_config.ur5), reacher.ReacherConfig(**data_config.reacher)
+    horizon = data_config.horizon
+    if split == "test":
+        episodes, _ = evaluation_setup(config, env, horizon)
+        return np.asarray(_episode_positions(env, episodes)), np.asarray(episodes.block)
+    if split not in ("train", "val"):
+        raise ValueError(f"split must be 'train', 'val' or 'test', got {split!r}")
+    key = jax.random.fold_in(jax.random.key(config.seed), 0 if split == "train" else 1)
+    demos, _, _ = _demonstrations(config, env, key, config.num_demos if split == "train" else config.num_val_demos)
+    starts = _window_starts(demos.length, horizon)
+    tips = np.stack([demos.positions[d, t : t + horizon + 1] for d, t in starts]).reshape(-1, horizon + 1, 3)
+    return tips, demos.block[[d for d, _ in starts]].reshape(-1, 3)
 
 
 def load(data_config) -> tuple[PlanningSet, PlanningSet, PlanningSet, LoadReport]:

@@ -1,0 +1,43 @@
+"""The experiments' own computations: the UR5 state probe's open-loop passes and its linear probe."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import ur5_states
+from plate_jax.models import PlanningTransformer
+from plate_jax.models.plate import init_cache
+
+MODEL = PlanningTransformer(num_actions=5, max_len=3, d_model=32, num_layers=2, num_heads=4, mlp_dim=64, dropout=0.0)
+
+
+def test_open_loop_passes_equal_decoding_on_the_models_own_states():
+    obs = jax.random.normal(jax.random.key(0), (4, 4, 10))
+    actions = jnp.array([[1, 2, 3], [0, 0, 0], [4, 3, 2], [2, 2, 1]])
+    variables = MODEL.init(jax.random.key(1), obs, actions)
+    out = ur5_states.passes(MODEL, variables, obs, actions)
+    _, observed_next, observed_logits = MODEL.apply(variables, obs, actions)
+    np.testing.assert_allclose(out["observed_next"], observed_next, atol=1e-5)
+    np.testing.assert_allclose(out["observed_logits"], observed_logits, atol=1e-5)
+    # Planning's decoding, one cached token at a time, fed s_1 and then its own predicted states.
+    prev = jnp.concatenate([jnp.full((4, 1), -1), actions[:, :-1]], 1)
+    cache, state, nexts, logits = init_cache(MODEL, 4), out["states"][:, :1], [], []
+    for t in range(3):
+        state, logits_t, cache = MODEL.apply(
+            variables, state, prev[:, t : t + 1], index=t, cache=cache, method=MODEL.step
+        )
+        nexts.append(state)
+        logits.append(logits_t)
+    np.testing.assert_allclose(out["open_loop_next"], jnp.concatenate(nexts, 1), atol=1e-5)
+    np.testing.assert_allclose(out["open_loop_logits"], jnp.concatenate(logits, 1), atol=1e-5)
+    assert not np.allclose(out["open_loop_next"][:, 1:], observed_next[:, 1:])  # position 1 alone sees no prediction
+    np.testing.assert_allclose(out["open_loop_next"][:, 0], observed_next[:, 0], atol=1e-5)
+
+
+def test_probe_reads_a_linear_offset_exactly_and_r2_of_the_mean_is_zero():
+    rng = np.random.default_rng(0)
+    states = rng.normal(size=(200, 8))
+    offsets = states[:, :3] @ rng.normal(size=(3, 3)) + 0.5
+    read = ur5_states.probe(states, offsets)
+    assert ur5_states.r2(read(states), offsets) > 0.999
+    assert abs(ur5_states.r2(np.broadcast_to(offsets.mean(0), offsets.shape), offsets)) < 1e-12
