@@ -118,6 +118,7 @@ def measure(workdir: Path, data_cache: dict) -> dict:
             "copy": distance(val["states"][:, :-1], target),
         },
         "probe_r2": {
+            "training states (its fit)": r2(read(train["states"].reshape(-1, s)), offsets["train"].reshape(-1, 3)),
             "observed states": r2(read(val["states"].reshape(-1, s)), offsets["val"].reshape(-1, 3)),
             "open loop": r2(read(val["open_loop_next"].reshape(-1, s)), later),
             "copy": r2(read(val["states"][:, :-1].reshape(-1, s)), later),
@@ -137,20 +138,21 @@ def markdown(rows: dict) -> str:
         "distance to the observed next state, mean over the T steps (the states have unit scale: each is a vector of "
         "norm sqrt(S)), fed the observed states and fed its own (open loop), against the validation states' mean "
         "(constant) and the current state (copy). Probe R^2: a ridge read-out of the fingertip's offset to the block, "
-        "fit on the training windows' observed states, applied to the validation observed states, to the open-loop "
-        "predictions (against the offset after each expert move) and to the current state (the same target). "
-        "`python -m experiments.ur5_states --runs NAME=WORKDIR ...`",
+        "fit on the training windows' observed states (its fit there beside), applied to the validation observed "
+        "states, to the open-loop predictions (against the offset after each expert move) and to the current state "
+        "(the same target). `python -m experiments.ur5_states --runs NAME=WORKDIR ...`",
         "",
-        "| run | val greedy SR % | state error: observed inputs | open loop | constant | copy | probe R^2: observed "
-        "states | open loop | copy | action accuracy %: observed inputs | open loop |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| run | val greedy SR % | state error: observed inputs | open loop | constant | copy | probe R^2: training "
+        "states (fit) | observed states | open loop | copy | action accuracy %: observed inputs | open loop |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, r in rows.items():
         e, p, a = r["state_error"], r["probe_r2"], r["action_accuracy"]
         lines.append(
             f"| {name} | {100 * r['val_greedy_sr']:.1f} | {e['observed inputs']:.3f} | {e['open loop']:.3f} | "
-            f"{e['constant']:.3f} | {e['copy']:.3f} | {p['observed states']:.3f} | {p['open loop']:.3f} | "
-            f"{p['copy']:.3f} | {100 * a['observed inputs']:.1f} | {100 * a['open loop']:.1f} |"
+            f"{e['constant']:.3f} | {e['copy']:.3f} | {p['training states (its fit)']:.3f} | "
+            f"{p['observed states']:.3f} | {p['open loop']:.3f} | {p['copy']:.3f} | {100 * a['observed inputs']:.1f} | "
+            f"{100 * a['open loop']:.1f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -164,7 +166,7 @@ def main(argv=None) -> None:
     rows = json.loads(path.read_text()) if path.exists() else {}
     data_cache = {}
     for spec in args.runs:
-        name, sep, workdir = spec.partition("=")
+        name, sep, workdir = spec.rpartition("=")
         if not sep:
             parser.error(f"--runs: NAME=WORKDIR, got {spec!r}")
         rows[name] = measure(Path(workdir), data_cache)
