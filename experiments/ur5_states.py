@@ -24,7 +24,6 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import ml_collections
 import numpy as np
 
 from plate_jax import planning
@@ -32,21 +31,11 @@ from plate_jax.data import load_datasets, ur5
 from plate_jax.evaluation import restore, trained
 from plate_jax.models import make_model
 from plate_jax.readouts import ridge_fits
+from plate_jax.workdir import recorded_config
 
 RESULTS = Path(__file__).parent / "results"
 PROBE_ALPHA = 1e-4  # the probe's ridge penalty, per window (the states are standardised)
 BATCH = 128
-
-
-def run_config(workdir: Path) -> ml_collections.ConfigDict:
-    """The config a workdir was trained with (config.json; its lists read back as the tuples they were)."""
-
-    def tuples(x):
-        if isinstance(x, dict):
-            return {key: tuples(value) for key, value in x.items()}
-        return tuple(x) if isinstance(x, list) else x
-
-    return ml_collections.ConfigDict(tuples(json.loads((workdir / "config.json").read_text())))
 
 
 def passes(model, variables, obs_BxNxO, actions_BxT):
@@ -86,7 +75,7 @@ def probe(train_states_NxS, train_offsets_Nx3):
 
 
 def measure(workdir: Path, data_cache: dict) -> dict:
-    config = run_config(workdir)
+    config = recorded_config(workdir)
     key = json.dumps(config.data.to_dict(), sort_keys=True)
     if key not in data_cache:
         data_cache[key] = load_datasets(config.data)

@@ -87,8 +87,8 @@ class Planner:
         horizon: int | None = None,
     ) -> planning.Plan:
         """The plan from obs_start to obs_goal (see the class). Each option left None is the planner's (`options`,
-        `horizon`); max_discrepancy=math.inf turns a recorded bound off, prior_weight=0.0 the prior, task_top_k=0
-        task-aware search."""
+        `horizon`); max_discrepancy=math.inf turns a recorded bound off, prior_weight=0.0 the prior and
+        task_top_k=0 task-aware search."""
         o = self.options
         beam_size = o.beam_size if beam_size is None else beam_size
         max_discrepancy = o.max_discrepancy if max_discrepancy is None else max_discrepancy

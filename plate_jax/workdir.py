@@ -65,6 +65,20 @@ def record_config(config: ml_collections.ConfigDict, workdir: Path) -> None:
         path.write_text(config.to_json(indent=2) + "\n")
 
 
+def recorded_config(workdir: Path) -> ml_collections.ConfigDict:
+    """The config the run in workdir was trained with (config.json; its lists read back as the tuples they were)."""
+    path = workdir / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found: {workdir} holds no training run (train first with train.py)")
+
+    def tuples(x):
+        if isinstance(x, dict):
+            return {key: tuples(value) for key, value in x.items()}
+        return tuple(x) if isinstance(x, list) else x
+
+    return ml_collections.ConfigDict(tuples(json.loads(path.read_text())))
+
+
 def check_model(config: ml_collections.ConfigDict, workdir: Path) -> None:
     """The workdir holds a training run whose model (MODEL_FIELDS) this config describes."""
     path = workdir / "config.json"

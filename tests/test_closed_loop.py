@@ -20,12 +20,16 @@ ENV = reacher.ReacherConfig()
 KEY = jax.random.key(0)
 
 
-@pytest.fixture(scope="module")
-def data():
+def data_config():
     config = base_config()
     config.data.source, config.data.horizon = "ur5", 3
     config.data.ur5 = dataclasses.asdict(SETUP)
-    return load_datasets(config.data)
+    return config.data
+
+
+@pytest.fixture(scope="module")
+def data():
+    return load_datasets(data_config())
 
 
 def test_demonstration_windows_follow_the_expert(data):
@@ -42,19 +46,16 @@ def test_demonstration_windows_follow_the_expert(data):
 
 
 def test_window_positions_are_the_scenes_of_the_windows(data):
-    config = base_config()
-    config.data.source, config.data.horizon = "ur5", 3
-    config.data.ur5 = dataclasses.asdict(SETUP)
-    tips, blocks = ur5.window_positions(config.data, "train")
+    tips, blocks = ur5.window_positions(data_config(), "train")
     assert tips.shape == (len(data.train), 4, 3) and blocks.shape == (len(data.train), 3)
     expert = jax.vmap(jax.vmap(reacher.expert_action, (None, 0, None)), (None, 0, 0))
     np.testing.assert_array_equal(expert(ENV, tips[:, :3], blocks), data.train.actions)  # the expert's own moves
-    tips, blocks = ur5.window_positions(config.data, "test")
+    tips, blocks = ur5.window_positions(data_config(), "test")
     moves = np.asarray(reacher.DIRECTIONS_7x3)[data.test.actions] * ENV.step_size
     np.testing.assert_allclose(tips[:, 1:] - tips[:, :-1], moves, atol=1e-6)  # noise-free moves from the start
     np.testing.assert_allclose(tips[:, -1], blocks, atol=1e-6)  # the goal image shows the fingertip at the block
     with pytest.raises(ValueError, match="split must be"):
-        ur5.window_positions(config.data, "validation")
+        ur5.window_positions(data_config(), "validation")
 
 
 def test_sanity_baselines_in_closed_loop():

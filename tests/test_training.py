@@ -18,6 +18,7 @@ from plate_jax import steps, training
 from plate_jax.data import load_datasets
 from plate_jax.data.pipeline import batches, device_split
 from plate_jax.models import make_model
+from plate_jax.workdir import recorded_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,6 +53,14 @@ def test_train_and_evaluate_writes_its_workdir(tiny_run):
     assert best_sr == max(line["sr"] for line in val)  # chosen on validation
     train = [line for line in lines if line["split"] == "train"]
     assert train[-1]["loss"] < train[0]["loss"]
+
+
+def test_the_recorded_config_reads_back_as_the_config_trained(tiny_run, cache_dir):
+    recorded = recorded_config(tiny_run[0])
+    assert recorded.to_dict() == tiny_config(cache_dir).to_dict()  # tuples stay tuples (a list is not equal to one)
+    assert isinstance(recorded.eval.beam_sizes, tuple)
+    with pytest.raises(FileNotFoundError, match="holds no training run"):
+        recorded_config(tiny_run[0] / "checkpoints")
 
 
 def test_same_config_and_seed_give_identical_metrics(tiny_run, cache_dir, tmp_path):
