@@ -6,8 +6,9 @@
 Expected with the recipe (the default), one seed: test SR PlaTe greedy 56.4 %, beam 10 56.8 %, beam 10 + prior
 55.5 %, task-aware beam 10 56.8 %; DDN (beam 10) 27.4 %; ridge read-out 51.0 %, MLP read-out 25.7 % (with the prior,
 Viterbi 33.9 %), retrieval 2.5 %, random 0.0 %; top-10 SR 88.6 %. Greedy accuracy 81.6 %, per-sample mIoU 81.1 %.
-Training about 8 minutes on 2 cores (12 on 2 busy ones). `:plain` (the settings before the
-recipe): PlaTe greedy 22.4 %.
+Training about 8 minutes on 2 cores (12 on 2 busy ones). Five seeds (--config.train.num_seeds=5, about an hour):
+greedy 57.0 % (the seeds' mean; seeds 56.6-57.3), beam 10 57.4 %, the seeds' ensemble at beam 10 59.0 %.
+`:plain` (the settings before the recipe): PlaTe greedy 22.4 %.
 """
 
 from plate_jax.config import synthetic_config
