@@ -58,7 +58,7 @@ def record_config(config: ml_collections.ConfigDict, workdir: Path) -> None:
     """Write config.json (process 0); a workdir trained with another config (RESUMABLE fields aside) is refused."""
     path = workdir / "config.json"
     if path.exists():
-        differ = differences(json.loads(path.read_text()), config, path, ignore=RESUMABLE)
+        differ = differences(_saved_config(workdir)[1], config, path, ignore=RESUMABLE)
         if differ:
             raise ValueError(f"{workdir} holds a run with a different config: {'; '.join(differ)}; use a new --workdir")
     if jax.process_index() == 0:
@@ -67,24 +67,30 @@ def record_config(config: ml_collections.ConfigDict, workdir: Path) -> None:
 
 def recorded_config(workdir: Path) -> ml_collections.ConfigDict:
     """The config the run in workdir was trained with (config.json; its lists read back as the tuples they were)."""
-    path = workdir / "config.json"
-    if not path.exists():
-        raise FileNotFoundError(f"{path} not found: {workdir} holds no training run (train first with train.py)")
 
     def tuples(x):
         if isinstance(x, dict):
             return {key: tuples(value) for key, value in x.items()}
         return tuple(x) if isinstance(x, list) else x
 
-    return ml_collections.ConfigDict(tuples(json.loads(path.read_text())))
+    return ml_collections.ConfigDict(tuples(_saved_config(workdir)[1]))
+
+
+def _saved_config(workdir: Path) -> tuple[Path, dict]:
+    """workdir/config.json and what it holds, or an error naming the file."""
+    path = workdir / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found: {workdir} holds no training run (train first with train.py)")
+    try:
+        return path, json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not valid JSON ({error}): it should be the config train.py wrote") from None
 
 
 def check_model(config: ml_collections.ConfigDict, workdir: Path) -> None:
     """The workdir holds a training run whose model (MODEL_FIELDS) this config describes."""
-    path = workdir / "config.json"
-    if not path.exists():
-        raise FileNotFoundError(f"{path} not found: {workdir} holds no training run (train first with train.py)")
-    differ = differences(json.loads(path.read_text()), config, path, only=MODEL_FIELDS)
+    path, saved = _saved_config(workdir)
+    differ = differences(saved, config, path, only=MODEL_FIELDS)
     if differ:
         raise ValueError("the config does not match the checkpoint's model: " + "; ".join(differ))
 

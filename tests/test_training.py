@@ -55,12 +55,17 @@ def test_train_and_evaluate_writes_its_workdir(tiny_run):
     assert train[-1]["loss"] < train[0]["loss"]
 
 
-def test_the_recorded_config_reads_back_as_the_config_trained(tiny_run, cache_dir):
+def test_the_recorded_config_reads_back_as_the_config_trained(tiny_run, cache_dir, tmp_path):
     recorded = recorded_config(tiny_run[0])
     assert recorded.to_dict() == tiny_config(cache_dir).to_dict()  # tuples stay tuples (a list is not equal to one)
     assert isinstance(recorded.eval.beam_sizes, tuple)
     with pytest.raises(FileNotFoundError, match="holds no training run"):
         recorded_config(tiny_run[0] / "checkpoints")
+    truncated = tmp_path / "truncated"
+    truncated.mkdir()
+    (truncated / "config.json").write_text((tiny_run[0] / "config.json").read_text()[:50])
+    with pytest.raises(ValueError, match=r"truncated/config.json is not valid JSON \(.*line"):
+        recorded_config(truncated)
 
 
 def test_same_config_and_seed_give_identical_metrics(tiny_run, cache_dir, tmp_path):
