@@ -9,7 +9,8 @@ Expected with the recipe (the default), one seed: test SR PlaTe greedy 50.8 %, b
 51.2 %, task-aware beam 10 51.1 %; DDN (beam 10) 19.0 %; ridge read-out 45.6 %, MLP read-out 35.4 % (with the prior,
 Viterbi 37.0 %), retrieval 0.6 %, random 0.0 %; top-10 SR 92.1 %, calibrated ECE 4.4 %. Training about 28 minutes
 and evaluation about 15 on 2 busy cores. With `:plain` (the settings before the recipe): PlaTe greedy 14.9 %, beam 10 +
-prior 17.8 %.
+prior 17.8 %. With `:paper` (the paper's training, about 35 minutes on 2 busy cores, evaluation 20): PlaTe greedy
+16.3 %, beam 10 16.3 %, beam 10 + prior 17.3 %; DDN (beam 10) 16.1 %.
 """
 
 from plate_jax.config import real_annotations_config
