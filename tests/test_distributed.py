@@ -18,7 +18,7 @@ from plate_jax.data import load_datasets
 from plate_jax.models import make_model
 
 ROOT = Path(__file__).resolve().parents[1]
-TIMEOUT_S = 240  # for both processes of one run, compilation included
+TIMEOUT_S = 900  # a guard against a hang, not a time limit: on 2 loaded cores one run took over 240 s
 
 
 @pytest.fixture(scope="module")
