@@ -8,9 +8,11 @@ The features (8.5 GB) are generated into the cache (plate_jax.data.cache_root) o
 Expected with the recipe (the default), one seed: test SR PlaTe greedy 50.8 %, beam 10 51.1 %, beam 10 + prior
 51.2 %, task-aware beam 10 51.1 %; DDN (beam 10) 19.0 %; ridge read-out 45.6 %, MLP read-out 35.4 % (with the prior,
 Viterbi 37.0 %), retrieval 0.6 %, random 0.0 %; top-10 SR 92.1 %, calibrated ECE 4.4 %. Training about 28 minutes
-and evaluation about 15 on 2 busy cores. With `:plain` (the settings before the recipe): PlaTe greedy 14.9 %, beam 10 +
-prior 17.8 %. With `:paper` (the paper's training, about 35 minutes on 2 busy cores, evaluation 20): PlaTe greedy
-16.3 %, beam 10 16.3 %, beam 10 + prior 17.3 %; DDN (beam 10) 16.1 %.
+and evaluation about 15 on 2 busy cores. Five seeds (--config.train.num_seeds=5, 91 minutes alone, evaluation about
+an hour): greedy 51.4 % (the seeds' mean; seeds 51.2-51.6), beam 10 51.7 %, the seeds' ensemble at beam 10 52.6 %.
+With `:plain` (the settings before the recipe): PlaTe greedy 14.9 %, beam 10 + prior 17.8 %. With `:paper` (the
+paper's training, about 35 minutes on 2 busy cores, evaluation 20): PlaTe greedy 16.3 %, beam 10 16.3 %, beam 10 +
+prior 17.3 %; DDN (beam 10) 16.1 %.
 """
 
 from plate_jax.config import real_annotations_config
