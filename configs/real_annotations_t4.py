@@ -8,7 +8,9 @@ The features (8.5 GB) are generated into the cache (plate_jax.data.cache_root) o
 Expected with the recipe (the default), one seed: test SR PlaTe greedy 27.3 %, beam 10 28.7 %, beam 10 + prior
 27.8 %, task-aware beam 10 28.6 %; DDN (beam 10) 9.3 %; ridge read-out 22.1 %, MLP read-out 14.9 % (with the prior,
 Viterbi 17.4 %), retrieval 0.3 %, random 0.0 %; top-10 SR 69.6 %. Training about 30 minutes and evaluation about 15
-on 2 busy cores. With `:plain` (the settings before the recipe): PlaTe greedy 6.3 %, beam 10 + prior 7.8 %.
+on 2 busy cores. With `:plain` (the settings before the recipe): PlaTe greedy 6.3 %, beam 10 + prior 7.8 %. With
+`:paper` (the paper's training, 38 minutes alone, evaluation 15): PlaTe greedy 9.0 %, beam 10 9.2 %, beam 10 +
+prior 9.4 %; DDN (beam 10) 4.6 %.
 """
 
 from plate_jax.config import real_annotations_config
