@@ -10,9 +10,9 @@ Expected with the recipe (the default), one seed: test SR PlaTe greedy 27.3 %, b
 Viterbi 17.4 %), retrieval 0.3 %, random 0.0 %; top-10 SR 69.6 %. Training about 30 minutes and evaluation about 15
 on 2 busy cores. With `:plain` (the settings before the recipe): PlaTe greedy 6.3 %, beam 10 + prior 7.8 %. With
 `:paper` (the paper's training, 38 minutes alone, evaluation 15): PlaTe greedy 9.0 %, beam 10 9.2 %, beam 10 +
-prior 9.4 %; DDN (beam 10) 4.6 %. Five seeds (--config.train.num_seeds=5; about 1 h 50 min of training alone and
-53 minutes of evaluation): PlaTe greedy 27.6 % (mean of the seeds), beam 10 28.6 %, ensemble of 5 at beam 10
-29.4 %; ridge read-out 22.1 %.
+prior 9.4 %; DDN (beam 10) 4.6 %. Five seeds (--config.train.num_seeds=5; about 1.3 s per step alone, 1 h 42 min for
+4,826 of the 5,080 steps, and 53 minutes of evaluation): PlaTe greedy 27.6 % (mean of the seeds), beam 10 28.6 %,
+ensemble of 5 at beam 10 29.4 %; ridge read-out 22.1 %.
 """
 
 from plate_jax.config import real_annotations_config
