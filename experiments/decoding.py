@@ -10,16 +10,14 @@ Each run is a workdir trained and evaluated with its configs/<world>.py (python 
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 
+from experiments import main_over_runs
 from plate_jax.evaluation import predictions
 from plate_jax.evaluation.feature_worlds import MLP, VITERBI
-
-RESULTS = Path(__file__).parent / "results"
 
 
 def outside_the_task(saved: predictions.Predictions, name: str) -> float:
@@ -129,21 +127,5 @@ def markdown(rows: dict) -> str:
     return "\n".join(lines[1:]) + "\n"
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--runs", nargs="+", required=True, help="WORLD=WORKDIR, each evaluated by evaluate.py")
-    args = parser.parse_args()
-    path = RESULTS / "decoding.json"
-    rows = json.loads(path.read_text()) if path.exists() else {}
-    for spec in args.runs:
-        world, _, workdir = spec.partition("=")
-        if not workdir:
-            parser.error(f"--runs takes WORLD=WORKDIR, got {spec!r}")
-        rows[world] = row(Path(workdir))
-    path.write_text(json.dumps(rows, indent=2) + "\n")
-    (RESULTS / "decoding.md").write_text(markdown(rows))
-    print(markdown(rows))
-
-
 if __name__ == "__main__":
-    main()
+    main_over_runs(__doc__, "decoding", row, markdown)

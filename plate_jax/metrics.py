@@ -240,6 +240,11 @@ def expected_calibration_error(confidence_N, correct_N, num_bins: int = 15) -> f
     return float((bins["count"][full] * gap).sum() / bins["count"].sum())
 
 
+def _log_loss(confidence_N, correct_N) -> float:
+    p = np.clip(confidence_N, 1e-12, 1 - 1e-12)
+    return -float(np.mean(correct_N * np.log(p) + (1 - correct_N) * np.log1p(-p)))
+
+
 TEMPERATURES = tuple(float(t) for t in np.geomspace(0.05, 20.0, 81))
 
 
@@ -247,12 +252,40 @@ def fit_temperature(log_prob_NxK, correct_N) -> float:
     """The temperature of beam_probabilities whose best-beam probability has the lowest log-loss against whether
     the best beam is right (chosen on a grid, on validation plans)."""
     correct_N = np.asarray(correct_N, np.float64)
+    return min(TEMPERATURES, key=lambda t: _log_loss(beam_probabilities(log_prob_NxK, t)[:, 0], correct_N))
 
-    def log_loss(temperature):
-        p = np.clip(beam_probabilities(log_prob_NxK, temperature)[:, 0], 1e-12, 1 - 1e-12)
-        return -np.mean(correct_N * np.log(p) + (1 - correct_N) * np.log1p(-p))
 
-    return min(TEMPERATURES, key=log_loss)
+def platt_scale(confidence_N, slope: float, intercept: float) -> np.ndarray:
+    """Platt scaling of a probability: sigmoid(slope * logit(confidence) + intercept)."""
+    p = np.clip(np.asarray(confidence_N, np.float64), 1e-12, 1 - 1e-12)
+    return np.exp(-np.logaddexp(0.0, -(slope * (np.log(p) - np.log1p(-p)) + intercept)))
+
+
+PLATT_SLOPES = tuple(float(a) for a in np.geomspace(0.1, 10.0, 41))
+PLATT_INTERCEPTS = tuple(float(b) for b in np.linspace(-4.0, 4.0, 81))
+
+
+def fit_platt(confidence_N, correct_N) -> tuple[float, float]:
+    """(slope, intercept) of platt_scale with the lowest log-loss against correct_N (chosen on a grid, on validation
+    plans; ties: the first in slope, then intercept order)."""
+    correct_N = np.asarray(correct_N, np.float64)
+    grid = [(a, b) for a in PLATT_SLOPES for b in PLATT_INTERCEPTS]
+    return min(grid, key=lambda ab: _log_loss(platt_scale(confidence_N, *ab), correct_N))
+
+
+def held_out_ece(fit, confidence, log_prob_NxK, correct_N, groups_N, *, halvings: int, seed: int) -> np.ndarray:
+    """[2 * halvings]: the ECE of a calibration map on data it was not fitted on. Each random halving of the groups
+    (e.g. the validation videos) fits it on one half (params = fit(log_prob, correct)) and measures the ECE of
+    confidence(log_prob, params) on the other, both ways."""
+    log_prob_NxK, correct_N, groups_N = np.asarray(log_prob_NxK), np.asarray(correct_N), np.asarray(groups_N)
+    rng, groups = np.random.default_rng(seed), np.unique(groups_N)
+    out = []
+    for _ in range(halvings):
+        first = np.isin(groups_N, rng.permutation(groups)[: len(groups) // 2])
+        for fit_on, measure_on in ((first, ~first), (~first, first)):
+            params = fit(log_prob_NxK[fit_on], correct_N[fit_on])
+            out.append(expected_calibration_error(confidence(log_prob_NxK[measure_on], params), correct_N[measure_on]))
+    return np.asarray(out)
 
 
 def plan_distribution(beams_NxKxT, weights_NxK, gt_NxT, num_actions: int) -> dict[str, np.ndarray]:

@@ -159,6 +159,15 @@ def test_rescore_reproduces_results_json_from_the_predictions_alone(evaluated, t
     np.savez(tampered / "predictions.npz", **arrays)
     with pytest.raises(ValueError, match=r"values differ from .*results.json: results.methods\[0\]"):
         evaluation.rescore(tampered)
+    # predictions written before the Platt calibration still score: the same numbers, less Platt's
+    arrays[f"plan_{meta['planners'].index('PlaTe, greedy'):03d}"] = greedy
+    for key in ("platt", "validation_ece", "chosen"):
+        del meta["calibration"][key]
+    np.savez(tampered / "predictions.npz", **{**arrays, "meta": np.array(json.dumps(meta))})
+    older = json.loads(json.dumps(evaluation.feature_worlds.score(predictions.read(tampered / "predictions.npz"))))
+    newer = json.loads(json.dumps(results))["plan_probabilities"]
+    platt_keys = {"platt", "ece_platt", "ece_platt_interval", "reliability_platt", "validation_ece", "chosen"}
+    assert older["plan_probabilities"] == {key: value for key, value in newer.items() if key not in platt_keys}
 
 
 def test_plan_level_probabilities_task_aware_search_and_viterbi_are_reported(evaluated):
@@ -168,7 +177,9 @@ def test_plan_level_probabilities_task_aware_search_and_viterbi_are_reported(eva
     assert p["greedy_sr_of_the_beams"] == pytest.approx(rows["PlaTe, beam 3"]["sr"])  # the same search
     assert p["top_k_sr"] >= p["greedy_sr_of_the_beams"] and p["true_plan_nll"] > 0
     assert 0 <= p["ece_model"] <= 1 and 0 <= p["ece_calibrated"] <= 1 and 0 <= p["mode_precision"] <= 1
-    assert sum(p["reliability_model"]["count"]) == results["test_windows"]
+    assert 0 <= p["ece_platt"] <= 1 and len(p["platt"]) == 2 and "ECE %, Platt" in (workdir / "results.md").read_text()
+    assert p["chosen"] == min(p["validation_ece"], key=p["validation_ece"].get)  # the lower held-out ECE
+    assert sum(p["reliability_model"]["count"]) == sum(p["reliability_platt"]["count"]) == results["test_windows"]
     assert (workdir / "figures" / "reliability.png").read_bytes()[:4] == b"\x89PNG"
     assert {"PlaTe, beam 3, task-aware (top 1 task)", "PlaTe, beam 3, task-aware (top 3 tasks)"} <= set(rows)
     assert 0 <= results["task_classifier"]["test_accuracy"] <= 1

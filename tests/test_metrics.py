@@ -142,6 +142,39 @@ def test_beam_probabilities_renormalise_over_live_beams_and_the_temperature_is_r
     assert metrics.fit_temperature(log_prob, correct) == pytest.approx(2.0, rel=0.04)  # the grid's spacing
 
 
+def test_platt_scaling_recovers_the_map_that_made_the_outcomes():
+    # at confidence q the best beam is right with probability sigmoid(2 logit(q) - 0.5), 1,000 plans per level
+    q = np.repeat([0.2, 0.4, 0.6, 0.8], 1000)
+    truth = 1 / (1 + np.exp(-(2 * np.log(q / (1 - q)) - 0.5)))
+    correct = np.concatenate([np.arange(1000) < round(1000 * p) for p in truth[::1000]])
+    slope, intercept = metrics.fit_platt(q, correct)
+    assert slope == pytest.approx(2.0, rel=0.07) and intercept == pytest.approx(-0.5, abs=0.15)  # the grid's spacing
+    np.testing.assert_allclose(metrics.platt_scale(q, 1.0, 0.0), q)  # the identity map
+    fitted = metrics.platt_scale(q, slope, intercept)
+    assert metrics.expected_calibration_error(fitted, correct) < 0.02 < metrics.expected_calibration_error(q, correct)
+
+
+def test_held_out_ece_fits_on_one_half_of_the_videos_and_measures_on_the_other():
+    videos = np.repeat(np.arange(6), 5)
+    log_prob = np.arange(30.0)[:, None]  # each window's index: which windows a fit receives
+    correct = videos % 2 == 0  # three videos right, three wrong
+    seen = []
+
+    def fit(lp, c):
+        seen.append(set(videos[lp[:, 0].astype(int)]))
+        return (c.mean(),)
+
+    def confidence(lp, params):
+        assert not seen[-1] & set(videos[lp[:, 0].astype(int)])  # measured on the other videos only
+        return np.full(len(lp), params[0])
+
+    eces = metrics.held_out_ece(fit, confidence, log_prob, correct, videos, halvings=4, seed=0)
+    assert eces.shape == (8,) and all(len(s) == 3 for s in seen)
+    # fitted: the share right of e right videos in 3; measured on the other 3, of which 3 - e are right
+    right = np.array([sum(v % 2 == 0 for v in s) for s in seen])
+    np.testing.assert_allclose(eces, np.abs(3 - 2 * right) / 3)
+
+
 def test_plan_distribution_known_answers():
     gt = np.array([[0, 1, 2], [0, 3, 2], [4, 4, 4]])  # windows 0 and 1 share their ends: each other's references
     beams = np.array([[[0, 1, 2], [0, 3, 2]], [[0, 1, 2], [1, 1, 1]], [[4, 4, 4], [4, 4, 4]]])

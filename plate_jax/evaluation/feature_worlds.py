@@ -26,6 +26,20 @@ RIDGE, MLP = "Ridge read-out of (o_1, o_g)", "MLP read-out of (o_1, o_g)"
 VITERBI = f"{MLP} + prior, Viterbi"
 
 
+def _share(log_prob_NxK, temperature: float = 1.0) -> np.ndarray:
+    return metrics.beam_probabilities(log_prob_NxK, temperature)[:, 0]
+
+
+# the calibration maps of the best beam's probability: fit(log_prob_NxK, correct_N) -> parameters, and
+# confidence(log_prob_NxK, parameters) -> [N]; evaluate.py fits both on validation and picks the one whose ECE on
+# held-out validation videos is lower (ties: temperature)
+CALIBRATIONS = {
+    "temperature": (lambda lp, c: (metrics.fit_temperature(lp, c),), lambda lp, p: _share(lp, *p)),
+    "platt": (lambda lp, c: metrics.fit_platt(_share(lp), c), lambda lp, p: metrics.platt_scale(_share(lp), *p)),
+}
+CALIBRATION_HALVINGS = 50
+
+
 def run(
     config: ml_collections.ConfigDict,
     workdir: Path,
@@ -153,7 +167,20 @@ def predict(config, data: Datasets, plate: Trained, ddn: Trained | None, checkpo
     model, variables = plate.ensemble if num_seeds > 1 else (plate.model, plate.seeds[0])
     val_beams = planning.plan_set(model, variables, val, batch_size=batch_size, beam_size=k, beams=True)
     test_beams = planning.plan_set(model, variables, test, batch_size=batch_size, beam_size=k, beams=True)
-    temperature = metrics.fit_temperature(val_beams.log_prob, (val_beams.actions[:, 0] == val.actions).all(-1))
+    val_correct = (val_beams.actions[:, 0] == val.actions).all(-1)
+    fitted, held_out = {}, {}
+    for name, (fit, confidence) in CALIBRATIONS.items():
+        fitted[name] = fit(val_beams.log_prob, val_correct)
+        held_out[name] = metrics.held_out_ece(fit, confidence, val_beams.log_prob, val_correct, val.video,
+                                              halvings=CALIBRATION_HALVINGS, seed=config.seed).mean()  # fmt: skip
+    calibration = {
+        "planner": "ensemble" if num_seeds > 1 else "PlaTe",
+        "beam_size": k,
+        "temperature": fitted["temperature"][0],
+        "platt": list(fitted["platt"]),
+        "validation_ece": {name: float(ece) for name, ece in held_out.items()},
+        "chosen": min(held_out, key=held_out.get),
+    }
     arrays = {
         "beam_actions": test_beams.actions,
         "beam_log_prob": test_beams.log_prob,
@@ -178,11 +205,7 @@ def predict(config, data: Datasets, plate: Trained, ddn: Trained | None, checkpo
             "validation_sr": {
                 key: value if key == "none" else [[x, sr] for x, sr in value.items()] for key, value in sweep.items()
             },
-            "calibration": {
-                "planner": "ensemble" if num_seeds > 1 else "PlaTe",
-                "beam_size": k,
-                "temperature": temperature,
-            },
+            "calibration": calibration,
             "data": {key: config.data[key] for key in ("source", "split", "vocabulary")},
         }
     )
@@ -235,14 +258,16 @@ def score(saved: predictions.Predictions) -> dict:
 
 
 def plan_probabilities(saved: predictions.Predictions) -> dict:
-    """Top-K SR, the true plan's NLL, the best beam's calibration (its model probability, and its probability among
-    the K beams at the temperature fitted on validation) and PDPP's probabilistic metrics on the beams, with
-    bootstrap intervals over test videos (the table's resamples)."""
+    """Top-K SR, the true plan's NLL, the best beam's calibration (its model probability, and the maps of
+    CALIBRATIONS fitted on validation, with the one validation chose) and PDPP's probabilistic metrics on the beams
+    (weighted at the temperature), with bootstrap intervals over test videos (the table's resamples)."""
     m, a, gt_NxT = saved.meta, saved.arrays, saved.true_actions
     beams, log_prob = a["beam_actions"], a["beam_log_prob"]
     correct_N = (beams[:, 0] == gt_NxT).all(-1)
     weights = metrics.beam_probabilities(log_prob, m["calibration"]["temperature"])
     confidence = {"model": np.exp(log_prob[:, 0]), "calibrated": weights[:, 0]}
+    if "platt" in m["calibration"]:  # absent from the predictions of versions before it
+        confidence["platt"] = CALIBRATIONS["platt"][1](log_prob, m["calibration"]["platt"])
     per_sample = {
         "top_k_sr": metrics.top_k_success(beams, gt_NxT, np.isfinite(log_prob)).astype(float),
         "true_plan_nll": -a["true_log_prob"].astype(np.float64),

@@ -134,14 +134,16 @@ def plans_figure(test: PlanningSet, plans_NxT: np.ndarray, planner: str, num_exa
 
 def write_reliability(workdir: Path, plan_probabilities: dict, checkpoint: str | int) -> Path | None:
     """WORKDIR/figures/reliability.png (named by checkpoint_suffix): the best beam's accuracy against its
-    confidence, by bin, for its model probability and its calibrated probability among the beams."""
+    confidence, by bin, for its model probability, its calibrated probability among the beams and (where the
+    predictions hold it) its Platt-scaled share of the beams."""
     out = _figures_dir(workdir)
     if out is None:
         return None
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.8))
-    for ax, key in zip(axes, ("model", "calibrated"), strict=True):
+    keys = [key for key in ("model", "calibrated", "platt") if f"reliability_{key}" in plan_probabilities]
+    fig, axes = plt.subplots(1, len(keys), figsize=(4 * len(keys), 3.8))
+    for ax, key in zip(axes, keys, strict=True):
         bins = plan_probabilities[f"reliability_{key}"]
         count, confidence, accuracy = (np.asarray(bins[k], float) for k in ("count", "confidence", "accuracy"))
         edges = np.linspace(0, 1, len(count) + 1)

@@ -122,15 +122,25 @@ def plan_probability_table(p: dict, level: int) -> str:
         return f"{scale * p[key]:.{digits}f} [{scale * low:.{digits}f}, {scale * high:.{digits}f}]"
 
     planner = "the seeds' ensemble" if p["planner"] == "ensemble" else "PlaTe"
+    platt = "platt" in p  # absent from the predictions of versions before it
+    platt_cell = f" {cell('ece_platt')} |" if platt else ""
+    intro = (f"Plan-level probabilities of {planner} at beam {p['beam_size']} (no prior) [{level}% bootstrap "
+             f"interval]. Calibrated: the best beam's probability among the {p['beam_size']} beams renormalised at "
+             f"temperature {p['temperature']:.3g} (fitted on validation).")  # fmt: skip
+    if platt:
+        slope, intercept = p["platt"]
+        sign = "-" if intercept < 0 else "+"
+        held_out = ", ".join(f"{name} {100 * ece:.2f} %" for name, ece in p["validation_ece"].items())
+        intro += (f" Platt: sigmoid({slope:.3g} logit(q) {sign} {abs(intercept):.3g}), q the best beam's share of "
+                  f"the beams (fitted on validation). Chosen: {p['chosen']}, the lower ECE on held-out validation "
+                  f"videos ({held_out}).")  # fmt: skip
     return "\n".join([
-        f"Plan-level probabilities of {planner} at beam {p['beam_size']} (no prior) [{level}% bootstrap interval]. "
-        f"Calibrated: the best beam's probability among the {p['beam_size']} beams renormalised at temperature "
-        f"{p['temperature']:.3g} (fitted on validation).",
+        intro,
         "",
         f"| best beam SR % | top-{p['beam_size']} SR % | true plan NLL (nats) | ECE %, model probability | "
-        "ECE %, calibrated | mode precision % | mode recall % | KL | NLL (histograms) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"ECE %, calibrated |{' ECE %, Platt |' * platt} mode precision % | mode recall % | KL | NLL (histograms) |",
+        "| --- | --- | --- | --- | --- |" + " --- |" * (4 + platt),
         f"| {100 * p['greedy_sr_of_the_beams']:.2f} | {cell('top_k_sr')} | {cell('true_plan_nll', 1.0, 3)} | "
-        f"{cell('ece_model')} | {cell('ece_calibrated')} | {cell('mode_precision')} | {cell('mode_recall')} | "
-        f"{cell('kl', 1.0, 3)} | {cell('nll', 1.0, 3)} |",
+        f"{cell('ece_model')} | {cell('ece_calibrated')} |{platt_cell} {cell('mode_precision')} | "
+        f"{cell('mode_recall')} | {cell('kl', 1.0, 3)} | {cell('nll', 1.0, 3)} |",
     ])  # fmt: skip
