@@ -276,9 +276,11 @@ def fit_platt(confidence_N, correct_N) -> tuple[float, float]:
 def held_out_ece(fit, confidence, log_prob_NxK, correct_N, groups_N, *, halvings: int, seed: int) -> np.ndarray:
     """[2 * halvings]: the ECE of a calibration map on data it was not fitted on. Each random halving of the groups
     (e.g. the validation videos) fits it on one half (params = fit(log_prob, correct)) and measures the ECE of
-    confidence(log_prob, params) on the other, both ways."""
+    confidence(log_prob, params) on the other, both ways. NaN with fewer than two groups (no halving)."""
     log_prob_NxK, correct_N, groups_N = np.asarray(log_prob_NxK), np.asarray(correct_N), np.asarray(groups_N)
     rng, groups = np.random.default_rng(seed), np.unique(groups_N)
+    if len(groups) < 2:
+        return np.full(2 * halvings, np.nan)
     out = []
     for _ in range(halvings):
         first = np.isin(groups_N, rng.permutation(groups)[: len(groups) // 2])

@@ -173,6 +173,8 @@ def test_held_out_ece_fits_on_one_half_of_the_videos_and_measures_on_the_other()
     # fitted: the share right of e right videos in 3; measured on the other 3, of which 3 - e are right
     right = np.array([sum(v % 2 == 0 for v in s) for s in seen])
     np.testing.assert_allclose(eces, np.abs(3 - 2 * right) / 3)
+    one_video = metrics.held_out_ece(fit, confidence, log_prob, correct, np.zeros(30), halvings=2, seed=0)
+    assert one_video.shape == (4,) and np.isnan(one_video).all()  # nothing to halve
 
 
 def test_plan_distribution_known_answers():

@@ -32,7 +32,7 @@ def _share(log_prob_NxK, temperature: float = 1.0) -> np.ndarray:
 
 # the calibration maps of the best beam's probability: fit(log_prob_NxK, correct_N) -> parameters, and
 # confidence(log_prob_NxK, parameters) -> [N]; evaluate.py fits both on validation and picks the one whose ECE on
-# held-out validation videos is lower (ties: temperature)
+# held-out validation videos is lower (ties, or a single validation video: temperature)
 CALIBRATIONS = {
     "temperature": (lambda lp, c: (metrics.fit_temperature(lp, c),), lambda lp, p: _share(lp, *p)),
     "platt": (lambda lp, c: metrics.fit_platt(_share(lp), c), lambda lp, p: metrics.platt_scale(_share(lp), *p)),
@@ -179,7 +179,7 @@ def predict(config, data: Datasets, plate: Trained, ddn: Trained | None, checkpo
         "temperature": fitted["temperature"][0],
         "platt": list(fitted["platt"]),
         "validation_ece": {name: float(ece) for name, ece in held_out.items()},
-        "chosen": min(held_out, key=held_out.get),
+        "chosen": "platt" if held_out["platt"] < held_out["temperature"] else "temperature",
     }
     arrays = {
         "beam_actions": test_beams.actions,
