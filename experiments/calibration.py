@@ -109,7 +109,7 @@ def markdown(rows: dict) -> str:
         "| world | map | parameters | validation ECE % | minus the baseline | test ECE % |",
         "| --- | --- | --- | --- | --- | --- |",
     ]
-    evaluates = {BASELINE: "temperature", "Platt on the share (evaluate.py's Platt)": "platt"}
+    evaluates = (BASELINE, "Platt on the share (evaluate.py's Platt)")
     for world, r in rows.items():
         chosen = min(evaluates, key=lambda name: r["maps"][name]["validation_ece"])  # as evaluate.py chooses
         for name, x in r["maps"].items():
