@@ -16,8 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from experiments import main_over_runs
+from plate_jax import metrics
 from plate_jax.evaluation import predictions
-from plate_jax.evaluation.feature_worlds import MLP, VITERBI
+from plate_jax.evaluation.feature_worlds import MLP, RIDGE, VITERBI
+
+STEP_PLANNERS = ("PlaTe, greedy", RIDGE)  # where their plans go wrong
 
 
 def outside_the_task(saved: predictions.Predictions, name: str) -> float:
@@ -62,6 +65,9 @@ def row(workdir: Path) -> dict:
         "plan_probabilities": {key: value for key, value in p.items() if not key.startswith("reliability")},
     }
     out["top_k_over_greedy"] = p["top_k_sr"] / max(out["greedy_sr"], 1e-9)
+    out["step_accuracy"] = {
+        name: metrics.step_accuracy(saved.plans[name], saved.true_actions) for name in STEP_PLANNERS
+    }
     return out
 
 
@@ -81,7 +87,7 @@ def table(intro: str, head: list[str], body: list[list[str]]) -> list[str]:
 
 
 def markdown(rows: dict) -> str:
-    task_rows, viterbi_rows, probability_rows = [], [], []
+    task_rows, viterbi_rows, probability_rows, step_rows = [], [], [], []
     for world, r in rows.items():
         aware = [f"{pct(t['sr'])} ({100 * t['minus_best_blind']:+.1f} {interval(t['interval'])})"
                  for t in r["task_aware"].values()]  # fmt: skip
@@ -104,6 +110,10 @@ def markdown(rows: dict) -> str:
             f"{p['kl']:.2f}",
             f"{p['nll']:.2f}",
         ])  # fmt: skip
+        for name in STEP_PLANNERS if "step_accuracy" in r else ():  # rows written before it was measured have none
+            steps = r["step_accuracy"][name]
+            step_rows.append([world, name, " / ".join(pct(a) for a in steps["per_step"]),
+                              f"{pct(steps['last_after_right'])} / {pct(steps['last_after_wrong'])}"])  # fmt: skip
     lines = table(
         "Task-aware search: test SR %, and the paired difference against the best task-blind PlaTe search on test, "
         "points [95% interval]:",
@@ -124,6 +134,12 @@ def markdown(rows: dict) -> str:
          "mode precision %", "mode recall %", "KL", "NLL"],
         probability_rows,
     )  # fmt: skip
+    lines += table(
+        "Where the plans go wrong: test accuracy % of each step, and of the last step after a right / a wrong step "
+        "before it (PlaTe: the seeds' mean):",
+        ["world", "planner", "steps 1..T", "last step, after a right / a wrong step before"],
+        step_rows,
+    )
     return "\n".join(lines[1:]) + "\n"
 
 

@@ -39,6 +39,8 @@ WORLDS = {  # name: (config file, overrides)
     "synthetic_t3/noisy": ("synthetic_t3", {"data.features.noise": 4.5}),
     "synthetic_t3/gap": ("synthetic_t3", {"data.features.appearance_gap": 5.0}),
     "synthetic_t3/tasks18": ("synthetic_t3", {"data.world.num_tasks": 18, "data.world.num_actions": 90}),
+    "synthetic_t4/seed1": ("synthetic_t4", {"data.world.seed": 1, "data.features.seed": 1}),
+    "synthetic_t4/noisy": ("synthetic_t4", {"data.features.noise": 4.5}),
 }
 # The recipe was chosen in two rounds, each on validation SR. Round 1 kept the paper's encoder (hidden 64, state 32,
 # state weight 1) and chose whitening, predicted states, weight decay, the cosine schedule and label smoothing from a
@@ -59,6 +61,9 @@ VARIANTS = {  # name: (config variant, overrides)
     "recipe": ("", {}),
     "recipe without feature noise": ("", {"train.feature_noise": 0.0}),
     "recipe with feature noise 1.0": ("", {"train.feature_noise": 1.0}),
+    "recipe with action dropout 0.25": ("", {"train.action_dropout": 0.25}),
+    "recipe with action dropout 0.5": ("", {"train.action_dropout": 0.5}),
+    "recipe with action dropout 0.75": ("", {"train.action_dropout": 0.75}),
     "round 1 (the paper's encoder: hidden 64, state 32, state weight 1)": ("", ROUND_1),
     "round 1 with encoder hidden 256": ("", {**ROUND_1, "model.encoder.hidden": 256}),
     "round 1 with state weight 0.1": ("", {**ROUND_1, "loss.state_weight": 0.1}),
@@ -95,7 +100,8 @@ def run(world: str, variant: str, workdir: Path, root: str) -> tuple[dict, dict]
     val = json.loads(results_path.read_text())["val"]
     (row,), _ = metrics.planner_table({variant: plans}, test.actions, [], groups=test.video, seed=config.seed)
     row = {"world": world, "variant": variant, "val_sr": val["sr"], "test_sr": row["sr"],
-           "test_sr_interval": row["sr_interval"], "best_step": best.step}  # fmt: skip
+           "test_sr_interval": row["sr_interval"], "best_step": best.step,
+           "step_accuracy": metrics.step_accuracy(plans, test.actions)}  # fmt: skip
     return row, {"plans": plans, "test": test, "seed": config.seed}
 
 
@@ -118,8 +124,9 @@ def to_markdown(rows: list[dict]) -> str:
         "over test videos]; minus the recipe's: the paired difference on the same resamples. The recipe is chosen on "
         "validation SR, never on test.",
         "",
-        "| world | variant | validation SR % | test SR % | test SR minus the recipe's, points |",
-        "| --- | --- | --- | --- | --- |",
+        "| world | variant | validation SR % | test SR % | test SR minus the recipe's, points | test accuracy % of "
+        "the last step, after a right / a wrong step before |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         low, high = r["test_sr_interval"]
@@ -127,8 +134,10 @@ def to_markdown(rows: list[dict]) -> str:
         if "test_sr_minus_recipe" in r:
             d, (d_low, d_high) = r["test_sr_minus_recipe"], r["test_sr_minus_recipe_interval"]
             difference = f"{100 * d:+.1f} [{100 * d_low:+.1f}, {100 * d_high:+.1f}]"
-        lines.append(f"| {r['world']} | {r['variant']} | {100 * r['val_sr']:.1f} | "
-                     f"{100 * r['test_sr']:.1f} [{100 * low:.1f}, {100 * high:.1f}] | {difference} |")  # fmt: skip
+        steps = r.get("step_accuracy")  # rows run before the script measured it have none
+        last = f"{100 * steps['last_after_right']:.1f} / {100 * steps['last_after_wrong']:.1f}" if steps else ""
+        test_sr = f"{100 * r['test_sr']:.1f} [{100 * low:.1f}, {100 * high:.1f}]"
+        lines.append(f"| {r['world']} | {r['variant']} | {100 * r['val_sr']:.1f} | {test_sr} | {difference} | {last} |")
     return "\n".join(lines) + "\n"
 
 

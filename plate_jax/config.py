@@ -79,6 +79,7 @@ def base_config() -> ml_collections.ConfigDict:
     c.train.augment_colour = False  # images: permute, scale and offset each training window's colour channels
     c.train.feature_noise = 0.0  # features: Gaussian noise, times each observation's standard deviation
     c.train.feature_dropout = 0.0  # features: each input feature dropped with this probability
+    c.train.action_dropout = 0.0  # PlaTe: each previous action fed to the transformer hidden with this probability
 
     c.distributed = ml_collections.ConfigDict()  # several processes (plate_jax.distributed); empty: the environment's
     c.distributed.coordinator_address = ""  # host:port of process 0 (else JAX_COORDINATOR_ADDRESS, SLURM, Open MPI)

@@ -48,6 +48,28 @@ def per_sample(pred_NxT, gt_NxT) -> dict[str, np.ndarray]:
     }
 
 
+def step_accuracy(pred_NxT, gt_NxT) -> dict[str, object]:
+    """Where plans go wrong ([N, T] or [S, N, T] plans, T >= 2, means over seeds): the accuracy of each step
+    ("per_step", [T]), and of the last step among the plans whose step before it is right or wrong
+    ("last_after_right", "last_after_wrong"; a seed with no such plan is left out, NaN where none has one). A planner
+    that reads the last action off the one before it has a far lower accuracy after a wrong one."""
+    pred_SxNxT, gt_NxT = _check(pred_NxT, gt_NxT)
+    if gt_NxT.shape[1] < 2:
+        raise ValueError(f"step_accuracy needs plans of at least 2 steps, got T = {gt_NxT.shape[1]}")
+    correct_SxNxT = pred_SxNxT == gt_NxT
+    previous_SxN, last_SxN = correct_SxNxT[..., -2], correct_SxNxT[..., -1]
+
+    def mean_where(mask_SxN) -> float:
+        values = [last[m].mean() for last, m in zip(last_SxN, mask_SxN, strict=True) if m.any()]
+        return float(np.mean(values)) if values else float("nan")
+
+    return {
+        "per_step": correct_SxNxT.mean((0, 1)).tolist(),
+        "last_after_right": mean_where(previous_SxN),
+        "last_after_wrong": mean_where(~previous_SxN),
+    }
+
+
 def _batch_ious(pred_SxNxT: np.ndarray, gt_NxT: np.ndarray, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
     """The set IoU of each batch of `batch_size` consecutive samples (the last may be smaller; averaged over seeds),
     and the batch sizes."""

@@ -20,6 +20,7 @@ from plate_jax.augment import augment_features, augment_windows
 from plate_jax.data.pipeline import Batch
 from plate_jax.losses import plate_loss
 from plate_jax.models.encoders import WHITENING, fit_whitening
+from plate_jax.models.plate import PlanningTransformer
 
 Metrics = dict[str, jax.Array]
 
@@ -35,12 +36,14 @@ class LossWeights:
 @dataclasses.dataclass(frozen=True)
 class Augmentation:
     """Training windows (plate_jax.augment). Images: a shift of up to `shift` pixels, and with `colour` a colour
-    change. Features: Gaussian `noise` (relative to each observation's scale) and feature `dropout`."""
+    change. Features: Gaussian `noise` (relative to each observation's scale) and feature `dropout`. Plans: each
+    previous action fed to the transformer hidden with probability `action_dropout` (PlanningTransformer only)."""
 
     shift: int = 0
     colour: bool = False
     noise: float = 0.0
     dropout: float = 0.0
+    action_dropout: float = 0.0
 
 
 class TrainState(train_state.TrainState):
@@ -122,12 +125,16 @@ def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array, tota
     total_steps: of the whole run, for the learning-rate schedule (make_optimizer)."""
     horizon = config.data.horizon
     t = config.train
-    augmentation = Augmentation(t.augment_shift, t.augment_colour, t.feature_noise, t.feature_dropout)
+    augmentation = Augmentation(t.augment_shift, t.augment_colour, t.feature_noise, t.feature_dropout, t.action_dropout)
     if (augmentation.shift or augmentation.colour) and len(obs_shape) != 3:
         raise ValueError(
             "train.augment_shift / train.augment_colour apply to image observations [height, width, channels]; "
             f"these are {obs_shape}"
         )
+    if not 0 <= augmentation.action_dropout < 1:
+        raise ValueError(f"config.train.action_dropout must lie in [0, 1), got {augmentation.action_dropout}")
+    if augmentation.action_dropout and not isinstance(model, PlanningTransformer):
+        raise ValueError("config.train.action_dropout applies to PlaTe (model.kind plate), whose inputs hold actions")
     if (augmentation.noise or augmentation.dropout) and len(obs_shape) != 1:
         raise ValueError(f"train.feature_noise / train.feature_dropout apply to feature vectors; these are {obs_shape}")
     obs = jnp.zeros((1, horizon + 1, *obs_shape), obs_dtype)
@@ -141,9 +148,9 @@ def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array, tota
     )
 
 
-def _loss_terms(state: TrainState, params, batch: Batch, rngs, deterministic: bool):
+def _loss_terms(state: TrainState, params, batch: Batch, rngs, deterministic: bool, **inputs):
     states, next_states, logits = state.apply_fn(
-        {"params": params}, batch["obs"], batch["actions"], deterministic=deterministic, rngs=rngs
+        {"params": params}, batch["obs"], batch["actions"], deterministic=deterministic, rngs=rngs, **inputs
     )
     return plate_loss(states, next_states, logits, batch["actions"], **dataclasses.asdict(state.loss))
 
@@ -169,7 +176,14 @@ def train_step(
     if a.noise or a.dropout:
         obs = augment_features(batch["obs"], jax.random.fold_in(rng, 2), noise=a.noise, dropout=a.dropout)
         batch = {**batch, "obs": obs}
-    grad_fn = jax.value_and_grad(lambda p: _loss_terms(state, p, batch, {"dropout": rng}, False), has_aux=True)
+    inputs = {}
+    if a.action_dropout:
+        inputs["hidden_actions_BxT"] = jax.random.bernoulli(
+            jax.random.fold_in(rng, 3), a.action_dropout, batch["actions"].shape
+        )
+    grad_fn = jax.value_and_grad(
+        lambda p: _loss_terms(state, p, batch, {"dropout": rng}, False, **inputs), has_aux=True
+    )
     (_, terms), grads = grad_fn(state.params)
     sums = _sums(terms)
     if axis_name is not None:

@@ -15,6 +15,8 @@ from pathlib import Path
 import jax
 import ml_collections
 
+from plate_jax.config import base_config
+
 # Fields that may change between a run and its resume: its length, and how it is spread over devices and processes.
 RESUMABLE = (
     "train.num_epochs",
@@ -77,14 +79,27 @@ def recorded_config(workdir: Path) -> ml_collections.ConfigDict:
 
 
 def _saved_config(workdir: Path) -> tuple[Path, dict]:
-    """workdir/config.json and what it holds, or an error naming the file."""
+    """workdir/config.json and what it holds, or an error naming the file. A field added to the config after the run
+    was recorded reads as its default (base_config), which leaves what older runs did unchanged."""
     path = workdir / "config.json"
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: {workdir} holds no training run (train first with train.py)")
     try:
-        return path, json.loads(path.read_text())
+        saved = json.loads(path.read_text())
     except json.JSONDecodeError as error:
         raise ValueError(f"{path} is not valid JSON ({error}): it should be the config train.py wrote") from None
+    return path, _with_new_fields(saved, json.loads(base_config().to_json()))
+
+
+def _with_new_fields(saved: dict, defaults: dict) -> dict:
+    """`saved` with the fields of `defaults` that it lacks, at every level of nesting."""
+    merged = dict(saved)
+    for key, default in defaults.items():
+        if key not in saved:
+            merged[key] = default
+        elif isinstance(default, dict) and isinstance(saved[key], dict):
+            merged[key] = _with_new_fields(saved[key], default)
+    return merged
 
 
 def check_model(config: ml_collections.ConfigDict, workdir: Path) -> None:

@@ -74,6 +74,35 @@ def test_augmenting_feature_vectors_is_refused(tmp_path):
         steps.create_train_state(config, model, (16,), np.float32, jax.random.key(0))
 
 
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"train.action_dropout": 1.0}, r"config.train.action_dropout must lie in \[0, 1\), got 1.0"),
+        ({"train.action_dropout": 0.5, "model.kind": "ddn"}, r"action_dropout applies to PlaTe"),
+    ],
+)
+def test_bad_action_dropout_is_refused(tmp_path, overrides, message):
+    config = tiny_config(tmp_path, **overrides)
+    with pytest.raises(ValueError, match=message):
+        steps.create_train_state(config, make_model(config, num_actions=10), (16,), np.float32, jax.random.key(0))
+
+
+def test_action_dropout_hides_previous_actions_at_its_rate_in_the_train_step(tmp_path, monkeypatch):
+    config = tiny_config(tmp_path, **{"train.action_dropout": 0.25})
+    model = make_model(config, num_actions=10)
+    state = steps.create_train_state(config, model, (16,), np.float32, jax.random.key(0))
+    seen = []
+
+    def apply_fn(variables, obs, actions, *, hidden_actions_BxT, **kwargs):
+        seen.append(hidden_actions_BxT)
+        return model.apply(variables, obs, actions, hidden_actions_BxT=hidden_actions_BxT, **kwargs)
+
+    batch = {"obs": np.ones((512, 4, 16), np.float32), "actions": np.zeros((512, 3), np.int32)}
+    steps.train_step(state.replace(apply_fn=apply_fn), batch, jax.random.key(1))
+    (hidden,) = seen
+    assert hidden.shape == (512, 3) and float(hidden.mean()) == pytest.approx(0.25, abs=0.03)
+
+
 def test_feature_noise_is_relative_to_each_observation_and_dropout_keeps_the_mean():
     obs = np.concatenate([np.ones((256, 2, 1000)), 50 * np.ones((256, 2, 1000))], 1)  # two scales
     obs[:, :, ::2] *= -1  # standard deviation 1 and 50

@@ -40,6 +40,20 @@ def test_macro_precision_is_scikit_learns_macro_precision():
     assert metrics.macro_precision(gt, gt) == 1.0
 
 
+def test_step_accuracy_by_hand():
+    gt = np.array([[1, 2, 3], [1, 2, 3], [4, 5, 6], [4, 5, 6]])
+    pred = np.array([[1, 2, 3], [1, 0, 3], [4, 0, 0], [0, 5, 0]])  # the last step: right, right, wrong, wrong
+    # the step before it: right, wrong, wrong, right -> after a right one 1 of 2, after a wrong one 1 of 2
+    got = metrics.step_accuracy(pred, gt)
+    np.testing.assert_allclose(got["per_step"], [0.75, 0.5, 0.5])
+    assert got["last_after_right"] == 0.5 and got["last_after_wrong"] == 0.5
+    seeds = metrics.step_accuracy(np.stack([pred, gt]), gt)  # a perfect second seed: the means over the two
+    np.testing.assert_allclose(seeds["per_step"], [0.875, 0.75, 0.75])
+    assert seeds["last_after_right"] == 0.75 and seeds["last_after_wrong"] == 0.5  # the second seed has no wrong step
+    with pytest.raises(ValueError, match="at least 2 steps"):
+        metrics.step_accuracy(pred[:, :1], gt[:, :1])
+
+
 def test_shape_mismatch_is_a_clear_error():
     with pytest.raises(ValueError, match=r"must be \[N, T\] or \[S, N, T\]"):
         metrics.compute([[1, 2]], [[1, 2, 3]])

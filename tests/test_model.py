@@ -37,6 +37,18 @@ def test_causal_outputs_ignore_later_tokens(setup):
     assert not np.allclose(logits_a[:, 2:], logits_b[:, 2:])
 
 
+def test_hidden_previous_actions_are_fed_as_the_bos_vector(setup):
+    obs, actions, params = setup
+    hidden = jnp.zeros_like(actions, bool).at[:, 2].set(True)  # a_2 (fed to position 3) hidden
+    _, next_hidden, logits_hidden = MODEL.apply(params, obs, actions, hidden_actions_BxT=hidden)
+    _, next_other, logits_other = MODEL.apply(params, obs, actions.at[:, 1].set(5), hidden_actions_BxT=hidden)
+    np.testing.assert_allclose(logits_hidden[:, 2], logits_other[:, 2], atol=1e-5)  # what a_2 was no longer matters
+    np.testing.assert_allclose(next_hidden[:, 2], next_other[:, 2], atol=1e-5)
+    _, _, logits_shown = MODEL.apply(params, obs, actions)
+    np.testing.assert_allclose(logits_hidden[:, :2], logits_shown[:, :2], atol=1e-5)  # earlier positions unchanged
+    assert not np.allclose(logits_hidden[:, 2], logits_shown[:, 2])
+
+
 def test_cached_decoding_equals_the_full_pass(setup):
     obs, actions, params = setup
     states, next_full, logits_full = MODEL.apply(params, obs, actions)

@@ -18,7 +18,7 @@ from plate_jax import steps, training
 from plate_jax.data import load_datasets
 from plate_jax.data.pipeline import batches, device_split
 from plate_jax.models import make_model
-from plate_jax.workdir import recorded_config
+from plate_jax.workdir import record_config, recorded_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -66,6 +66,16 @@ def test_the_recorded_config_reads_back_as_the_config_trained(tiny_run, cache_di
     (truncated / "config.json").write_text((tiny_run[0] / "config.json").read_text()[:50])
     with pytest.raises(ValueError, match=r"truncated/config.json is not valid JSON \(.*line"):
         recorded_config(truncated)
+
+
+def test_a_field_added_since_a_run_was_recorded_reads_as_its_default(tiny_run, cache_dir, tmp_path):
+    older = json.loads((tiny_run[0] / "config.json").read_text())
+    del older["train"]["action_dropout"]  # as a run recorded before the field existed
+    (tmp_path / "config.json").write_text(json.dumps(older))
+    assert recorded_config(tmp_path).train.action_dropout == 0.0
+    record_config(tiny_config(cache_dir), tmp_path)  # the older run resumes under today's config
+    with pytest.raises(ValueError, match=r"config.train.action_dropout=0.5 but .*config.json has 0.0"):
+        record_config(tiny_config(cache_dir, **{"train.action_dropout": 0.5}), tmp_path)
 
 
 def test_same_config_and_seed_give_identical_metrics(tiny_run, cache_dir, tmp_path):

@@ -119,6 +119,7 @@ def trained_ddn(config: ml_collections.ConfigDict, workdir: Path, data: Datasets
     ddn_config = ml_collections.ConfigDict(config.to_dict())
     ddn_config.model.kind = "ddn"
     ddn_config.eval.ddn = False
+    ddn_config.train.action_dropout = 0.0  # DDN is fed no previous actions
     if not (workdir / "train_results.json").exists():
         print(f"training the DDN baseline into {workdir}")
         train_and_evaluate(ddn_config, workdir, data)

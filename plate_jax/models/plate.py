@@ -99,11 +99,22 @@ class PlanningTransformer(nn.Module):
     def state_dim(self) -> int:
         return self.encoder.state_dim
 
-    def __call__(self, obs_BxNxO: jax.Array, actions_BxT: jax.Array, *, deterministic: bool = True):
-        """Teacher-forced pass: states s_1..s_{T+1} = f(o_t, o_g), predicted next states [B, T, S], logits [B, T, V]."""
+    def __call__(
+        self,
+        obs_BxNxO: jax.Array,
+        actions_BxT: jax.Array,
+        *,
+        deterministic: bool = True,
+        hidden_actions_BxT: jax.Array | None = None,
+    ):
+        """Teacher-forced pass: states s_1..s_{T+1} = f(o_t, o_g), predicted next states [B, T, S], logits [B, T, V].
+        hidden_actions_BxT (bool, training): the previous actions fed to these positions are hidden, given as the
+        zero vector that BOS is, so that the next action is read from the states, not only from the last action."""
         states_BxNxS = self.encode(obs_BxNxO, obs_BxNxO[:, -1])
         bos_Bx1 = jnp.full_like(actions_BxT[:, :1], -1)
         prev_BxT = jnp.concatenate([bos_Bx1, actions_BxT[:, :-1]], 1)
+        if hidden_actions_BxT is not None:
+            prev_BxT = jnp.where(hidden_actions_BxT, -1, prev_BxT)
         inputs_BxTxS = states_BxNxS[:, :-1]
         if self.state_noise and not deterministic:  # s_2.. are predicted when planning, never exact: s_1 is exact
             noise_BxTxS = jax.random.normal(self.make_rng("dropout"), inputs_BxTxS.shape).at[:, 0].set(0.0)
