@@ -11,7 +11,8 @@ Worlds are configs/<name>.py, plus generated variants for choosing the recipe on
 test): synthetic_t3/seed1 (another world seed), synthetic_t3/noisy (features.noise 4.5), synthetic_t3/gap (appearance
 gap 5), synthetic_t3/tasks18 (18 tasks). Each row trains into WORKDIR/<world>/<variant> (a finished run is reused,
 an unfinished one resumes), with one seed. Writes experiments/results/recipe.{json,md}, keeping the rows of worlds
-and variants not run this time.
+and variants not run this time; the .md ends with each variant's validation SR minus the recipe's over the worlds
+where it ran (the mean and the worst world: a lever's value is chosen across worlds).
 """
 
 from __future__ import annotations
@@ -116,6 +117,34 @@ def paired_differences(rows: dict[str, dict], runs: dict[str, dict]) -> None:
         row["test_sr_minus_recipe"], row["test_sr_minus_recipe_interval"] = difference["sr"], difference["sr_interval"]
 
 
+def validation_summary(rows: list[dict]) -> list[dict]:
+    """Each variant's validation SR minus the recipe's, over the worlds where both ran: the mean and the worst world
+    (how a lever's value is chosen across worlds, on validation)."""
+    recipe = {r["world"]: r["val_sr"] for r in rows if r["variant"] == "recipe"}
+    differences: dict[str, dict[str, float]] = {}
+    for r in rows:
+        if r["variant"] != "recipe" and r["world"] in recipe:
+            differences.setdefault(r["variant"], {})[r["world"]] = r["val_sr"] - recipe[r["world"]]
+    return [
+        {"variant": variant, "worlds": list(by_world), "mean": sum(by_world.values()) / len(by_world),
+         "worst": min(by_world.values())}
+        for variant, by_world in differences.items()
+    ]  # fmt: skip
+
+
+def markdown_row(r: dict) -> str:
+    """One row of the ablation table."""
+    low, high = r["test_sr_interval"]
+    difference = ""
+    if "test_sr_minus_recipe" in r:
+        d, (d_low, d_high) = r["test_sr_minus_recipe"], r["test_sr_minus_recipe_interval"]
+        difference = f"{100 * d:+.1f} [{100 * d_low:+.1f}, {100 * d_high:+.1f}]"
+    steps = r.get("step_accuracy")  # rows run before the script measured it have none
+    last = f"{100 * steps['last_after_right']:.1f} / {100 * steps['last_after_wrong']:.1f}" if steps else ""
+    test_sr = f"{100 * r['test_sr']:.1f} [{100 * low:.1f}, {100 * high:.1f}]"
+    return f"| {r['world']} | {r['variant']} | {100 * r['val_sr']:.1f} | {test_sr} | {difference} | {last} |"
+
+
 def to_markdown(rows: list[dict]) -> str:
     lines = [
         "# The training recipe's ablation",
@@ -128,16 +157,17 @@ def to_markdown(rows: list[dict]) -> str:
         "the last step, after a right / a wrong step before |",
         "| --- | --- | --- | --- | --- | --- |",
     ]
-    for r in rows:
-        low, high = r["test_sr_interval"]
-        difference = ""
-        if "test_sr_minus_recipe" in r:
-            d, (d_low, d_high) = r["test_sr_minus_recipe"], r["test_sr_minus_recipe_interval"]
-            difference = f"{100 * d:+.1f} [{100 * d_low:+.1f}, {100 * d_high:+.1f}]"
-        steps = r.get("step_accuracy")  # rows run before the script measured it have none
-        last = f"{100 * steps['last_after_right']:.1f} / {100 * steps['last_after_wrong']:.1f}" if steps else ""
-        test_sr = f"{100 * r['test_sr']:.1f} [{100 * low:.1f}, {100 * high:.1f}]"
-        lines.append(f"| {r['world']} | {r['variant']} | {100 * r['val_sr']:.1f} | {test_sr} | {difference} | {last} |")
+    lines += [markdown_row(r) for r in rows]
+    lines += [
+        "",
+        "Validation SR minus the recipe's, over the worlds where the variant ran (points):",
+        "",
+        "| variant | worlds | mean | worst world |",
+        "| --- | --- | --- | --- |",
+    ]
+    for s in validation_summary(rows):
+        worlds = ", ".join(s["worlds"])
+        lines.append(f"| {s['variant']} | {worlds} | {100 * s['mean']:+.1f} | {100 * s['worst']:+.1f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -157,7 +187,7 @@ def main() -> None:
         for variant in variants:
             slug = re.sub(r"[^a-z0-9]+", "_", variant).strip("_")
             rows[world, variant], runs[variant] = run(world, variant, args.workdir / world / slug, args.root)
-            print(to_markdown([rows[world, variant]]).splitlines()[-1], flush=True)
+            print(markdown_row(rows[world, variant]), flush=True)
         paired_differences({v: rows[world, v] for v in runs}, runs)
     order = {key: i for i, key in enumerate((w, v) for w in WORLDS for v in VARIANTS)}
     rows = [rows[key] for key in sorted(rows, key=lambda key: order.get(key, len(order)))]

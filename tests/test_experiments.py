@@ -1,10 +1,11 @@
-"""The experiments' own computations: the UR5 state probe's open-loop passes and its linear probe."""
+"""The experiments' own computations: the UR5 state probe's open-loop passes and its linear probe, the recipe's
+validation summary."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments import ur5_states
+from experiments import recipe, ur5_states
 from plate_jax.models import PlanningTransformer
 from plate_jax.models.plate import init_cache
 
@@ -41,3 +42,17 @@ def test_probe_reads_a_linear_offset_exactly_and_r2_of_the_mean_is_zero():
     read = ur5_states.probe(states, offsets)
     assert ur5_states.r2(read(states), offsets) > 0.999
     assert abs(ur5_states.r2(np.broadcast_to(offsets.mean(0), offsets.shape), offsets)) < 1e-12
+
+
+def test_validation_summary_is_each_variants_mean_and_worst_difference_over_its_worlds():
+    rows = [
+        {"world": "a", "variant": "recipe", "val_sr": 0.50},
+        {"world": "a", "variant": "x", "val_sr": 0.54},
+        {"world": "b", "variant": "recipe", "val_sr": 0.30},
+        {"world": "b", "variant": "x", "val_sr": 0.28},
+        {"world": "b", "variant": "y", "val_sr": 0.31},
+        {"world": "c", "variant": "y", "val_sr": 0.90},  # no recipe row on c: not compared
+    ]
+    x, y = recipe.validation_summary(rows)
+    assert (x["variant"], x["worlds"], y["variant"], y["worlds"]) == ("x", ["a", "b"], "y", ["b"])
+    np.testing.assert_allclose([x["mean"], x["worst"], y["mean"], y["worst"]], [0.01, -0.02, 0.01, 0.01])
