@@ -4,10 +4,10 @@ the image encoder with augmentation, and 50 evaluation episodes in closed loop.
     python train.py --config configs/ur5_t3.py --workdir workdirs/ur5_t3
     python evaluate.py --config configs/ur5_t3.py --workdir workdirs/ur5_t3
 
-The demonstrations are rendered on every load (about 40 s). Training takes about 16 minutes on 2 CPU cores; the
-evaluation trains DDN the same way, then runs every planner in closed loop. Expect about 55% success for PlaTe
-(beam 10; about 68% replanning after each step), about 52% for DDN and about 21% for a random plan, on training
-appearances (README, Table II).
+The demonstrations are rendered on every load (about 40 s). Training takes 16 to 30 minutes on 2 CPU cores (the VM's
+speed varies); the evaluation trains DDN the same way, then runs every planner in closed loop (about 30 minutes).
+Expect 52% success for PlaTe (beam 10; 68% replanning after each step), 64% for DDN, 28% for the MLP read-out of
+the pixels and about 21% for a random plan, on training appearances (README, Table II).
 """
 
 from plate_jax.config import ur5_config

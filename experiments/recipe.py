@@ -9,16 +9,20 @@ Adam at 1e-3, constant, for as many epochs, every lever off), and of the paper's
 
 Worlds are configs/<name>.py, plus generated variants for choosing the recipe on validation across worlds (never on
 test): synthetic_t3/seed1 (another world seed), synthetic_t3/noisy (features.noise 4.5), synthetic_t3/gap (appearance
-gap 5), synthetic_t3/tasks18 (18 tasks). Each row trains into WORKDIR/<world>/<variant> (a finished run is reused,
-an unfinished one resumes), with one seed. Writes experiments/results/recipe.{json,md}, keeping the rows of worlds
-and variants not run this time; the .md ends with each variant's validation SR minus the recipe's over the worlds
-where it ran (the mean and the worst world: a lever's value is chosen across worlds).
+gap 5), synthetic_t3/tasks18 (18 tasks). On ur5_t3 and ur5_t4 (configs/ur5_t*.py, which have no recipe) the "recipe"
+row is the configured run, "with the recipe's optimiser" adds the feature recipe's AdamW, cosine schedule and label
+smoothing, and test SR is over the offline windows of the 50 evaluation episodes (closed loop: evaluate.py, Table
+II). Each row trains into WORKDIR/<world>/<variant> (a finished run is reused, an unfinished one resumes), with one
+seed. Writes experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run this time; the .md
+ends with each variant's validation SR minus the recipe's over the worlds where it ran (the mean and the worst world:
+a lever's value is chosen across worlds).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.util
+import inspect
 import json
 import re
 from pathlib import Path
@@ -42,6 +46,8 @@ WORLDS = {  # name: (config file, overrides)
     "synthetic_t3/tasks18": ("synthetic_t3", {"data.world.num_tasks": 18, "data.world.num_actions": 90}),
     "synthetic_t4/seed1": ("synthetic_t4", {"data.world.seed": 1, "data.features.seed": 1}),
     "synthetic_t4/noisy": ("synthetic_t4", {"data.features.noise": 4.5}),
+    "ur5_t3": ("ur5_t3", {}),
+    "ur5_t4": ("ur5_t4", {}),
 }
 # The recipe was chosen in two rounds, each on validation SR. Round 1 kept the paper's encoder (hidden 64, state 32,
 # state weight 1) and chose whitening, predicted states, weight decay, the cosine schedule and label smoothing from a
@@ -51,6 +57,8 @@ WORLDS = {  # name: (config file, overrides)
 ROUND_1 = {"model.encoder.hidden": 64, "model.encoder.state_dim": 32, "loss.state_weight": 1.0,
            "train.feature_noise": 0.0}  # fmt: skip
 JITTER = {"data.jitter": 1}
+OPTIMISER = {"train.optimizer": "adamw", "train.weight_decay": 0.5, "train.schedule": "cosine",
+             "train.warmup_epochs": 5, "loss.label_smoothing": 0.1}  # fmt: skip
 LEVERS = {
     "whitening": {"model.encoder.whiten": 0},
     "predicted states": {"model.plate.state_inputs": "observed"},
@@ -70,26 +78,33 @@ VARIANTS = {  # name: (config variant, overrides)
     "round 1 with state weight 0.1": ("", {**ROUND_1, "loss.state_weight": 0.1}),
     "round 1 + temporal jitter": ("", {**ROUND_1, **JITTER}),
     **{f"round 1 + temporal jitter without {name}": ("", {**ROUND_1, **JITTER, **off}) for name, off in LEVERS.items()},
+    "with the recipe's optimiser": ("", OPTIMISER),
     "before the recipe": ("plain", {}),
     "paper": ("paper", {}),
 }
 
 
-def load_config(name: str, variant: str):
+def row_config(world: str, variant: str, root: str):
+    """One row's config: configs/<world's file>.py in the variant's config variant, with the world's and the variant's
+    overrides, one seed and data.root = root. A ValueError names a pairing that cannot be built (the UR5 configs have
+    no :plain or :paper variant)."""
+    name, world_overrides = WORLDS[world]
+    config_variant, overrides = VARIANTS[variant]
     spec = importlib.util.spec_from_file_location(name, ROOT / "configs" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.get_config(variant) if variant else module.get_config()
+    if config_variant and not inspect.signature(module.get_config).parameters:
+        raise ValueError(f"variant {variant!r} needs configs/{name}.py:{config_variant}; that config has no variants")
+    config = module.get_config(config_variant) if config_variant else module.get_config()
+    config.update_from_flattened_dict({**world_overrides, **overrides, "train.num_seeds": 1, "data.root": root})
+    return config
 
 
 def run(world: str, variant: str, workdir: Path, root: str) -> tuple[dict, dict]:
     """Train (or reuse) one row: its validation SR and test SR with the bootstrap interval over test videos, and
     what a paired difference needs (the test plans, windows and seed). root: config.data.root, the CrossTask release
     of the real-annotation worlds."""
-    config_name, world_overrides = WORLDS[world]
-    config_variant, overrides = VARIANTS[variant]
-    config = load_config(config_name, config_variant)
-    config.update_from_flattened_dict({**world_overrides, **overrides, "train.num_seeds": 1, "data.root": root})
+    config = row_config(world, variant, root)
     data = load_datasets(config.data)
     results_path = workdir / "train_results.json"
     if not results_path.exists():
@@ -182,6 +197,9 @@ def main() -> None:
     earlier = json.loads(path.read_text()) if path.exists() else []
     rows = {(r["world"], r["variant"]): r for r in earlier if r["world"] in WORLDS and r["variant"] in VARIANTS}
     variants = ["recipe", *(v for v in args.variants if v != "recipe")]  # the recipe first: every row's baseline
+    for world in args.worlds:  # refuse a pairing that cannot be built before training any row
+        for variant in variants:
+            row_config(world, variant, args.root)
     for world in args.worlds:  # rows of other worlds and variants stay as an earlier run wrote them
         runs = {}
         for variant in variants:

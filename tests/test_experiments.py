@@ -1,9 +1,10 @@
 """The experiments' own computations: the UR5 state probe's open-loop passes and its linear probe, the recipe's
-validation summary."""
+validation summary and its rows' configs."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from experiments import recipe, ur5_states
 from plate_jax.models import PlanningTransformer
@@ -56,3 +57,20 @@ def test_validation_summary_is_each_variants_mean_and_worst_difference_over_its_
     x, y = recipe.validation_summary(rows)
     assert (x["variant"], x["worlds"], y["variant"], y["worlds"]) == ("x", ["a", "b"], "y", ["b"])
     np.testing.assert_allclose([x["mean"], x["worst"], y["mean"], y["worst"]], [0.01, -0.02, 0.01, 0.01])
+
+
+def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name():
+    for world in recipe.WORLDS:
+        for variant, (config_variant, overrides) in recipe.VARIANTS.items():
+            if world.startswith("ur5") and config_variant:
+                with pytest.raises(ValueError, match=f"configs/{world}.py:{config_variant}"):
+                    recipe.row_config(world, variant, root="")
+                continue
+            flat = recipe.row_config(world, variant, root="DATA").to_dict()
+            for key, value in {**recipe.WORLDS[world][1], **overrides}.items():
+                node = flat
+                for part in key.split("."):
+                    node = node[part]
+                assert node == value, (world, variant, key)
+    ur5 = recipe.row_config("ur5_t3", "with the recipe's optimiser", root="")
+    assert (ur5.train.optimizer, ur5.train.schedule, ur5.model.encoder.kind) == ("adamw", "cosine", "conv")
