@@ -28,6 +28,8 @@ import re
 from pathlib import Path
 
 from plate_jax import metrics, planning
+from plate_jax.config import base_config
+from plate_jax.config import recipe as feature_recipe
 from plate_jax.data import load_datasets
 from plate_jax.evaluation import restore, trained
 from plate_jax.models import make_model
@@ -57,8 +59,10 @@ WORLDS = {  # name: (config file, overrides)
 ROUND_1 = {"model.encoder.hidden": 64, "model.encoder.state_dim": 32, "loss.state_weight": 1.0,
            "train.feature_noise": 0.0}  # fmt: skip
 JITTER = {"data.jitter": 1}
-OPTIMISER = {"train.optimizer": "adamw", "train.weight_decay": 0.5, "train.schedule": "cosine",
-             "train.warmup_epochs": 5, "loss.label_smoothing": 0.1}  # fmt: skip
+_FEATURE_RECIPE = feature_recipe(base_config(), num_epochs=1)
+OPTIMISER = {f"{block}.{field}": _FEATURE_RECIPE[block][field] for block, field in [  # the recipe's, for UR5
+    ("train", "optimizer"), ("train", "weight_decay"), ("train", "schedule"), ("train", "warmup_epochs"),
+    ("loss", "label_smoothing")]}  # fmt: skip
 LEVERS = {
     "whitening": {"model.encoder.whiten": 0},
     "predicted states": {"model.plate.state_inputs": "observed"},
