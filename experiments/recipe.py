@@ -1,8 +1,9 @@
 """The training recipe's ablation: for each world, validation SR and then test SR (greedy, with its bootstrap
-interval over test videos) of the recipe (`configs/<world>.py`, the default) and of the variants around it that chose
-it (VARIANTS: each lever of round 2 left out or changed, round 1's recipe with the paper's encoder, round 1's
-candidate with temporal jitter and without each of its levers), of the settings before it (`configs/<world>.py:plain`:
-Adam at 1e-3, constant, for as many epochs, every lever off), and of the paper's settings (`configs/<world>.py:paper`).
+interval over test videos; on both splits, the paired difference to the recipe's) of the recipe (`configs/<world>.py`,
+the default) and of the variants around it that chose it (VARIANTS: each lever of round 2 left out or changed, round
+1's recipe with the paper's encoder, round 1's candidate with temporal jitter and without each of its levers), of the
+settings before it (`configs/<world>.py:plain`: Adam at 1e-3, constant, for as many epochs, every lever off), and of
+the paper's settings (`configs/<world>.py:paper`).
 
     python -m experiments.recipe [--worlds synthetic_t3 real_annotations_t3 ...] [--workdir workdirs/recipe]
                                  [--variants recipe paper ...] [--root DATA_ROOT]
@@ -11,11 +12,11 @@ Worlds are configs/<name>.py, plus generated variants for choosing the recipe on
 test): synthetic_t3/seed1 (another world seed), synthetic_t3/noisy (features.noise 4.5), synthetic_t3/gap (appearance
 gap 5), synthetic_t3/tasks18 (18 tasks). On ur5_t3 and ur5_t4 (configs/ur5_t*.py, which have no recipe) the "recipe"
 row is the configured run, "with the recipe's optimiser" adds the feature recipe's AdamW, cosine schedule and label
-smoothing, and test SR is over the offline windows of the 50 evaluation episodes (closed loop: evaluate.py, Table
-II). Each row trains into WORKDIR/<world>/<variant> (a finished run is reused, an unfinished one resumes), with one
-seed. Writes experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run this time; the .md
-ends with each variant's validation SR minus the recipe's over the worlds where it ran (the mean and the worst world:
-a lever's value is chosen across worlds).
+smoothing, "trained for 80 epochs" doubles the configured 40, and test SR is over the offline windows of the 50
+evaluation episodes (closed loop: evaluate.py, Table II). Each row trains into WORKDIR/<world>/<variant> (a
+finished run is reused, an unfinished one resumes), with one seed. Writes experiments/results/recipe.{json,md},
+keeping the rows of worlds and variants not run this time; the .md ends with each variant's validation SR minus the
+recipe's over the worlds where it ran (the mean and the worst world: a lever's value is chosen across worlds).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from plate_jax.evaluation import restore, trained
 from plate_jax.models import make_model
 from plate_jax.training import train_and_evaluate
 
+SPLITS = ("val", "test")  # each row's plans, and its paired differences to the recipe
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = Path(__file__).parent / "results"
 WORLDS = {  # name: (config file, overrides)
@@ -83,6 +85,7 @@ VARIANTS = {  # name: (config variant, overrides)
     "round 1 + temporal jitter": ("", {**ROUND_1, **JITTER}),
     **{f"round 1 + temporal jitter without {name}": ("", {**ROUND_1, **JITTER, **off}) for name, off in LEVERS.items()},
     "with the recipe's optimiser": ("", OPTIMISER),
+    "trained for 80 epochs": ("", {"train.num_epochs": 80}),  # UR5 picks its last checkpoint at 40
     "before the recipe": ("plain", {}),
     "paper": ("paper", {}),
 }
@@ -106,8 +109,8 @@ def row_config(world: str, variant: str, root: str):
 
 def run(world: str, variant: str, workdir: Path, root: str) -> tuple[dict, dict]:
     """Train (or reuse) one row: its validation SR and test SR with the bootstrap interval over test videos, and
-    what a paired difference needs (the test plans, windows and seed). root: config.data.root, the CrossTask release
-    of the real-annotation worlds."""
+    what a paired difference needs (the validation and test plans, the data and the seed). root: config.data.root,
+    the CrossTask release of the real-annotation worlds."""
     config = row_config(world, variant, root)
     data = load_datasets(config.data)
     results_path = workdir / "train_results.json"
@@ -115,25 +118,31 @@ def run(world: str, variant: str, workdir: Path, root: str) -> tuple[dict, dict]
         train_and_evaluate(config, workdir, data)
     model = make_model(config, data.train.num_actions)
     best = trained(model, restore(config, model, data, workdir, "best"))
-    test = data.test
-    plans = planning.plan_set(best.model, best.seeds[0], test, batch_size=config.train.eval_batch_size)
+    plans = {split: planning.plan_set(best.model, best.seeds[0], getattr(data, split),
+                                      batch_size=config.train.eval_batch_size) for split in SPLITS}  # fmt: skip
     val = json.loads(results_path.read_text())["val"]
-    (row,), _ = metrics.planner_table({variant: plans}, test.actions, [], groups=test.video, seed=config.seed)
+    test = data.test
+    (row,), _ = metrics.planner_table({variant: plans["test"]}, test.actions, [], groups=test.video, seed=config.seed)
     row = {"world": world, "variant": variant, "val_sr": val["sr"], "test_sr": row["sr"],
            "test_sr_interval": row["sr_interval"], "best_step": best.step,
-           "step_accuracy": metrics.step_accuracy(plans, test.actions)}  # fmt: skip
-    return row, {"plans": plans, "test": test, "seed": config.seed}
+           "step_accuracy": metrics.step_accuracy(plans["test"], test.actions)}  # fmt: skip
+    return row, {"plans": plans, "data": data, "seed": config.seed}
 
 
 def paired_differences(rows: dict[str, dict], runs: dict[str, dict]) -> None:
-    """Each row's test SR minus the recipe's on the same resamples of test videos, set in the row."""
+    """Each row's validation and test SR minus the recipe's on the same resamples of that split's videos, set in the
+    row."""
     recipe = runs["recipe"]
-    test, plans = recipe["test"], {name: run["plans"] for name, run in runs.items()}
     comparisons = [(name, "recipe") for name in runs if name != "recipe"]
-    _, differences = metrics.planner_table(plans, test.actions, comparisons, groups=test.video, seed=recipe["seed"])
-    for difference in differences:
-        row = rows[difference["method"]]
-        row["test_sr_minus_recipe"], row["test_sr_minus_recipe_interval"] = difference["sr"], difference["sr_interval"]
+    for split in SPLITS:
+        windows, plans = getattr(recipe["data"], split), {name: run["plans"][split] for name, run in runs.items()}
+        _, differences = metrics.planner_table(
+            plans, windows.actions, comparisons, groups=windows.video, seed=recipe["seed"]
+        )
+        for difference in differences:
+            row = rows[difference["method"]]
+            row[f"{split}_sr_minus_recipe"] = difference["sr"]
+            row[f"{split}_sr_minus_recipe_interval"] = difference["sr_interval"]
 
 
 def validation_summary(rows: list[dict]) -> list[dict]:
@@ -151,17 +160,26 @@ def validation_summary(rows: list[dict]) -> list[dict]:
     ]  # fmt: skip
 
 
+def difference(r: dict, split: str) -> str:
+    """A row's SR on `split` minus the recipe's, paired, with its interval ("" for the recipe, and for a row run
+    before the script measured it)."""
+    if f"{split}_sr_minus_recipe" not in r:
+        return ""
+    d, (low, high) = r[f"{split}_sr_minus_recipe"], r[f"{split}_sr_minus_recipe_interval"]
+    return f"{100 * d:+.1f} [{100 * low:+.1f}, {100 * high:+.1f}]"
+
+
 def markdown_row(r: dict) -> str:
     """One row of the ablation table."""
     low, high = r["test_sr_interval"]
-    difference = ""
-    if "test_sr_minus_recipe" in r:
-        d, (d_low, d_high) = r["test_sr_minus_recipe"], r["test_sr_minus_recipe_interval"]
-        difference = f"{100 * d:+.1f} [{100 * d_low:+.1f}, {100 * d_high:+.1f}]"
+    val_difference, test_difference = (difference(r, split) for split in SPLITS)
     steps = r.get("step_accuracy")  # rows run before the script measured it have none
     last = f"{100 * steps['last_after_right']:.1f} / {100 * steps['last_after_wrong']:.1f}" if steps else ""
     test_sr = f"{100 * r['test_sr']:.1f} [{100 * low:.1f}, {100 * high:.1f}]"
-    return f"| {r['world']} | {r['variant']} | {100 * r['val_sr']:.1f} | {test_sr} | {difference} | {last} |"
+    return (
+        f"| {r['world']} | {r['variant']} | {100 * r['val_sr']:.1f} | {val_difference} | {test_sr} | {test_difference} "
+        f"| {last} |"
+    )
 
 
 def to_markdown(rows: list[dict]) -> str:
@@ -169,12 +187,12 @@ def to_markdown(rows: list[dict]) -> str:
         "# The training recipe's ablation",
         "",
         "Greedy planning, one seed, the checkpoint with the best validation SR. Test SR: value [95% bootstrap interval "
-        "over test videos]; minus the recipe's: the paired difference on the same resamples. The recipe is chosen on "
-        "validation SR, never on test.",
+        "over test videos]; minus the recipe's (on validation and on test): the paired difference on the same "
+        "resamples of that split's videos. The recipe is chosen on validation SR, never on test.",
         "",
-        "| world | variant | validation SR % | test SR % | test SR minus the recipe's, points | test accuracy % of "
-        "the last step, after a right / a wrong step before |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| world | variant | validation SR % | validation SR minus the recipe's, points | test SR % | test SR minus "
+        "the recipe's, points | test accuracy % of the last step, after a right / a wrong step before |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     lines += [markdown_row(r) for r in rows]
     lines += [

@@ -1,5 +1,7 @@
 """The experiments' own computations: the UR5 state probe's open-loop passes and its linear probe, the recipe's
-validation summary and its rows' configs."""
+validation summary, its paired differences and its rows' configs."""
+
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -57,6 +59,28 @@ def test_validation_summary_is_each_variants_mean_and_worst_difference_over_its_
     x, y = recipe.validation_summary(rows)
     assert (x["variant"], x["worlds"], y["variant"], y["worlds"]) == ("x", ["a", "b"], "y", ["b"])
     np.testing.assert_allclose([x["mean"], x["worst"], y["mean"], y["worst"]], [0.01, -0.02, 0.01, 0.01])
+
+
+def test_paired_differences_are_each_splits_sr_minus_the_recipes_on_its_own_windows():
+    """Validation and test have their own windows: the recipe right on every validation window and on none of the
+    test windows, the variant right on half of each."""
+    split = lambda n: SimpleNamespace(actions=np.zeros((n, 3), np.int32), video=np.arange(n))  # noqa: E731
+    data = SimpleNamespace(val=split(8), test=split(6))
+    right, wrong = np.zeros((1, 3), np.int32), np.ones((1, 3), np.int32)
+    runs = {
+        "recipe": {"plans": {"val": np.repeat(right, 8, 0), "test": np.repeat(wrong, 6, 0)}, "data": data, "seed": 0},
+        "x": {"plans": {"val": np.concatenate([np.repeat(right, 4, 0), np.repeat(wrong, 4, 0)]),
+                        "test": np.concatenate([np.repeat(right, 3, 0), np.repeat(wrong, 3, 0)])}},
+    }  # fmt: skip
+    rows = {"recipe": {}, "x": {}}
+    recipe.paired_differences(rows, runs)
+    assert rows["recipe"] == {}
+    np.testing.assert_allclose([rows["x"]["val_sr_minus_recipe"], rows["x"]["test_sr_minus_recipe"]], [-0.5, 0.5])
+    (val_low, val_high), (test_low, test_high) = (
+        rows["x"]["val_sr_minus_recipe_interval"],
+        rows["x"]["test_sr_minus_recipe_interval"],
+    )
+    assert val_low < -0.5 < val_high < 0 < test_low < 0.5 < test_high
 
 
 def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name():
