@@ -19,9 +19,6 @@ from plate_jax.models import make_model
 
 ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT_S = 900  # a guard against a hang, not a time limit: on 2 loaded cores one run took over 240 s
-# Not passed to the two processes: with the session's compilation cache (tests/conftest.py) a two-process run hung
-# (jax 0.12.1, at a resume), so they compile for themselves.
-COMPILATION_CACHE_VARIABLES = ("JAX_COMPILATION_CACHE_DIR",)
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +48,8 @@ def train_two_processes(workdir, cache_dir, **overrides):
     try:
         for rank, log in enumerate(logs):
             env = {
-                **{k: v for k, v in os.environ.items() if k not in COMPILATION_CACHE_VARIABLES},
+                # not the session's compilation cache (tests/conftest.py): with it a two-process run hung (jax 0.12.1)
+                **{k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"},
                 "JAX_PLATFORMS": "cpu",
                 "JAX_NUM_CPU_DEVICES": "1",
                 "JAX_COORDINATOR_ADDRESS": address,
