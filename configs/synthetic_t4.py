@@ -3,14 +3,14 @@
     python train.py --config configs/synthetic_t4.py --workdir workdirs/synthetic_t4
     python evaluate.py --config configs/synthetic_t4.py --workdir workdirs/synthetic_t4
 
-Expected with the recipe (the default), one seed, on a 2-core CPU: training about 11 minutes (15 on 2 busy cores).
-Test SR: PlaTe greedy 32.6 %, beam 10 33.4 %, beam 10 + prior 33.0 %, task-aware beam 10 33.2 %; DDN (beam 10)
-16.3 %; ridge read-out 32.1 %, MLP read-out 15.5 % (with the prior, Viterbi 23.2 %), retrieval 1.4 %, random 0.0 %;
-top-10 SR 71.1 %. Greedy accuracy 66.9 %, per-sample mIoU 79.3 %. Five seeds (--config.train.num_seeds=5, about
-an hour): greedy 31.8 % (the seeds' mean; seeds 30.9-32.7), beam 10 32.3 %, the seeds' ensemble at beam 10 34.3 %.
-`:plain` (the settings before the recipe): PlaTe greedy 13.6 %, beam 10 + prior 16.2 %. `:paper` (the paper's
-training, about 22 minutes on 2 busy cores): PlaTe greedy 13.3 %, beam 10 14.0 %, beam 10 + prior 15.0 %; DDN
-(beam 10) 5.6 %.
+Expected with the recipe (the default), one seed, on a 2-core CPU: training about 15 minutes. Test SR: PlaTe greedy
+36.5 %, beam 10 37.4 %, beam 10 + prior 37.3 %, task-aware beam 10 37.4 %; DDN (beam 10) 16.3 %; ridge read-out
+32.1 %, MLP read-out 15.5 % (with the prior, Viterbi 23.2 %), retrieval 1.4 %, random 0.0 %; top-10 SR 76.5 %.
+Greedy accuracy 70.0 %, per-sample mIoU 81.4 %. Five seeds (--config.train.num_seeds=5, about an hour): greedy
+34.8 % (the seeds' mean; seeds 32.9-36.3), beam 10 35.7 %, the seeds' ensemble at beam 10 37.6 %. Round 2, the
+recipe before action dropout (--config.train.action_dropout=0.0): PlaTe greedy 32.6 %, beam 10 33.4 %. `:plain`
+(the settings before the recipe): PlaTe greedy 13.6 %, beam 10 + prior 16.2 %. `:paper` (the paper's training,
+about 22 minutes on 2 busy cores): PlaTe greedy 13.3 %, beam 10 14.0 %, beam 10 + prior 15.0 %; DDN (beam 10) 5.6 %.
 """
 
 from plate_jax.config import synthetic_config

@@ -1,22 +1,23 @@
 """The training recipe's ablation: for each world, validation SR and then test SR (greedy, with its bootstrap
-interval over test videos; on both splits, the paired difference to the recipe's) of the recipe (`configs/<world>.py`,
-the default) and of the variants around it that chose it (VARIANTS: each lever of round 2 left out or changed, round
-1's recipe with the paper's encoder, round 1's candidate with temporal jitter and without each of its levers), of the
-settings before it (`configs/<world>.py:plain`: Adam at 1e-3, constant, for as many epochs, every lever off), and of
-the paper's settings (`configs/<world>.py:paper`).
+interval over test videos; on both splits, the paired difference to round 2's) of round 2 (the recipe without
+action dropout, every row's baseline), of the recipe (`configs/<world>.py`, the default: round 2 with action dropout
+0.25) and of the variants around them that chose it (VARIANTS: each lever of round 2 left out or changed, other rates
+of action dropout, round 1's recipe with the paper's encoder, round 1's candidate with temporal jitter and without
+each of its levers), of the settings before it (`configs/<world>.py:plain`: Adam at 1e-3, constant, for as many
+epochs, every lever off), and of the paper's settings (`configs/<world>.py:paper`).
 
     python -m experiments.recipe [--worlds synthetic_t3 real_annotations_t3 ...] [--workdir workdirs/recipe]
-                                 [--variants recipe paper ...] [--root DATA_ROOT]
+                                 [--variants "round 2" paper ...] [--root DATA_ROOT]
 
 Worlds are configs/<name>.py, plus generated variants for choosing the recipe on validation across worlds (never on
 test): synthetic_t3/seed1 (another world seed), synthetic_t3/noisy (features.noise 4.5), synthetic_t3/gap (appearance
-gap 5), synthetic_t3/tasks18 (18 tasks). On ur5_t3 and ur5_t4 (configs/ur5_t*.py, which have no recipe) the "recipe"
-row is the configured run, "with the recipe's optimiser" adds the feature recipe's AdamW, cosine schedule and label
+gap 5), synthetic_t3/tasks18 (18 tasks). On ur5_t3 and ur5_t4 (configs/ur5_t*.py, which have no recipe) the "round
+2" row is the configured run, "with the recipe's optimiser" adds the feature recipe's AdamW, cosine schedule and label
 smoothing, "trained for 80 epochs" doubles the configured 40, and test SR is over the offline windows of the 50
 evaluation episodes (closed loop: evaluate.py, Table II). Each row trains into WORKDIR/<world>/<variant> (a
 finished run is reused, an unfinished one resumes), with one seed. Writes experiments/results/recipe.{json,md},
 keeping the rows of worlds and variants not run this time; the .md ends with each variant's validation SR minus the
-recipe's over the worlds where it ran (the mean and the worst world: a lever's value is chosen across worlds).
+round 2's over the worlds where it ran (the mean and the worst world: a lever's value is chosen across worlds).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from plate_jax.evaluation import restore, trained
 from plate_jax.models import make_model
 from plate_jax.training import train_and_evaluate
 
-SPLITS = ("val", "test")  # each row's plans, and its paired differences to the recipe
+SPLITS = ("val", "test")  # each row's plans, and its paired differences to the baseline
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = Path(__file__).parent / "results"
 WORLDS = {  # name: (config file, overrides)
@@ -53,12 +54,14 @@ WORLDS = {  # name: (config file, overrides)
     "ur5_t3": ("ur5_t3", {}),
     "ur5_t4": ("ur5_t4", {}),
 }
-# The recipe was chosen in two rounds, each on validation SR. Round 1 kept the paper's encoder (hidden 64, state 32,
-# state weight 1) and chose whitening, predicted states, weight decay, the cosine schedule and label smoothing from a
-# candidate with temporal jitter, which it then left out; round 2 widened the encoder and the state, lowered the
-# state loss's weight and added noise to the training features. Each row is the recipe (plate_jax.config.recipe, the
-# configs' default) with these fields set.
-ROUND_1 = {"model.encoder.hidden": 64, "model.encoder.state_dim": 32, "loss.state_weight": 1.0,
+# The recipe was chosen in three rounds, each on validation SR. Round 1 kept the paper's encoder (hidden 64, state
+# 32, state weight 1) and chose whitening, predicted states, weight decay, the cosine schedule and label smoothing
+# from a candidate with temporal jitter, which it then left out; round 2 widened the encoder and the state, lowered
+# the state loss's weight and added noise to the training features; round 3 added action dropout. Each row is the
+# recipe (plate_jax.config.recipe, the configs' default) with these fields set.
+BASELINE = "round 2"  # every row's validation and test SR are paired with this row's
+ROUND_2 = {"train.action_dropout": 0.0}
+ROUND_1 = {**ROUND_2, "model.encoder.hidden": 64, "model.encoder.state_dim": 32, "loss.state_weight": 1.0,
            "train.feature_noise": 0.0}  # fmt: skip
 JITTER = {"data.jitter": 1}
 _FEATURE_RECIPE = feature_recipe(base_config(), num_epochs=1)
@@ -73,12 +76,12 @@ LEVERS = {
     "label smoothing": {"loss.label_smoothing": 0.0},
 }
 VARIANTS = {  # name: (config variant, overrides)
-    "recipe": ("", {}),
-    "recipe without feature noise": ("", {"train.feature_noise": 0.0}),
-    "recipe with feature noise 1.0": ("", {"train.feature_noise": 1.0}),
-    "recipe with action dropout 0.25": ("", {"train.action_dropout": 0.25}),
-    "recipe with action dropout 0.5": ("", {"train.action_dropout": 0.5}),
-    "recipe with action dropout 0.75": ("", {"train.action_dropout": 0.75}),
+    BASELINE: ("", ROUND_2),
+    "round 2 without feature noise": ("", {**ROUND_2, "train.feature_noise": 0.0}),
+    "round 2 with feature noise 1.0": ("", {**ROUND_2, "train.feature_noise": 1.0}),
+    "the recipe: round 2 with action dropout 0.25": ("", {"train.action_dropout": 0.25}),
+    "round 2 with action dropout 0.5": ("", {"train.action_dropout": 0.5}),
+    "round 2 with action dropout 0.75": ("", {"train.action_dropout": 0.75}),
     "round 1 (the paper's encoder: hidden 64, state 32, state weight 1)": ("", ROUND_1),
     "round 1 with encoder hidden 256": ("", {**ROUND_1, "model.encoder.hidden": 256}),
     "round 1 with state weight 0.1": ("", {**ROUND_1, "loss.state_weight": 0.1}),
@@ -130,29 +133,29 @@ def run(world: str, variant: str, workdir: Path, root: str) -> tuple[dict, dict]
 
 
 def paired_differences(rows: dict[str, dict], runs: dict[str, dict]) -> None:
-    """Each row's validation and test SR minus the recipe's on the same resamples of that split's videos, set in the
-    row."""
-    recipe = runs["recipe"]
-    comparisons = [(name, "recipe") for name in runs if name != "recipe"]
+    """Each row's validation and test SR minus the baseline's (round 2) on the same resamples of that split's videos,
+    set in the row."""
+    baseline = runs[BASELINE]
+    comparisons = [(name, BASELINE) for name in runs if name != BASELINE]
     for split in SPLITS:
-        windows, plans = getattr(recipe["data"], split), {name: run["plans"][split] for name, run in runs.items()}
+        windows, plans = getattr(baseline["data"], split), {name: run["plans"][split] for name, run in runs.items()}
         _, differences = metrics.planner_table(
-            plans, windows.actions, comparisons, groups=windows.video, seed=recipe["seed"]
+            plans, windows.actions, comparisons, groups=windows.video, seed=baseline["seed"]
         )
         for difference in differences:
             row = rows[difference["method"]]
-            row[f"{split}_sr_minus_recipe"] = difference["sr"]
-            row[f"{split}_sr_minus_recipe_interval"] = difference["sr_interval"]
+            row[f"{split}_sr_minus_baseline"] = difference["sr"]
+            row[f"{split}_sr_minus_baseline_interval"] = difference["sr_interval"]
 
 
 def validation_summary(rows: list[dict]) -> list[dict]:
-    """Each variant's validation SR minus the recipe's, over the worlds where both ran: the mean and the worst world
-    (how a lever's value is chosen across worlds, on validation)."""
-    recipe = {r["world"]: r["val_sr"] for r in rows if r["variant"] == "recipe"}
+    """Each variant's validation SR minus the baseline's (round 2), over the worlds where both ran: the mean and the
+    worst world (how a lever's value is chosen across worlds, on validation)."""
+    baseline = {r["world"]: r["val_sr"] for r in rows if r["variant"] == BASELINE}
     differences: dict[str, dict[str, float]] = {}
     for r in rows:
-        if r["variant"] != "recipe" and r["world"] in recipe:
-            differences.setdefault(r["variant"], {})[r["world"]] = r["val_sr"] - recipe[r["world"]]
+        if r["variant"] != BASELINE and r["world"] in baseline:
+            differences.setdefault(r["variant"], {})[r["world"]] = r["val_sr"] - baseline[r["world"]]
     return [
         {"variant": variant, "worlds": list(by_world), "mean": sum(by_world.values()) / len(by_world),
          "worst": min(by_world.values())}
@@ -161,11 +164,11 @@ def validation_summary(rows: list[dict]) -> list[dict]:
 
 
 def difference(r: dict, split: str) -> str:
-    """A row's SR on `split` minus the recipe's, paired, with its interval ("" for the recipe, and for a row run
+    """A row's SR on `split` minus the baseline's, paired, with its interval ("" for the baseline, and for a row run
     before the script measured it)."""
-    if f"{split}_sr_minus_recipe" not in r:
+    if f"{split}_sr_minus_baseline" not in r:
         return ""
-    d, (low, high) = r[f"{split}_sr_minus_recipe"], r[f"{split}_sr_minus_recipe_interval"]
+    d, (low, high) = r[f"{split}_sr_minus_baseline"], r[f"{split}_sr_minus_baseline_interval"]
     return f"{100 * d:+.1f} [{100 * low:+.1f}, {100 * high:+.1f}]"
 
 
@@ -187,17 +190,17 @@ def to_markdown(rows: list[dict]) -> str:
         "# The training recipe's ablation",
         "",
         "Greedy planning, one seed, the checkpoint with the best validation SR. Test SR: value [95% bootstrap interval "
-        "over test videos]; minus the recipe's (on validation and on test): the paired difference on the same "
+        "over test videos]; minus round 2's (on validation and on test): the paired difference on the same "
         "resamples of that split's videos. The recipe is chosen on validation SR, never on test.",
         "",
-        "| world | variant | validation SR % | validation SR minus the recipe's, points | test SR % | test SR minus "
-        "the recipe's, points | test accuracy % of the last step, after a right / a wrong step before |",
+        "| world | variant | validation SR % | validation SR minus round 2's, points | test SR % | test SR minus "
+        "round 2's, points | test accuracy % of the last step, after a right / a wrong step before |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     lines += [markdown_row(r) for r in rows]
     lines += [
         "",
-        "Validation SR minus the recipe's, over the worlds where the variant ran (points):",
+        "Validation SR minus round 2's, over the worlds where the variant ran (points):",
         "",
         "| variant | worlds | mean | worst world |",
         "| --- | --- | --- | --- |",
@@ -218,7 +221,7 @@ def main() -> None:
     path = RESULTS / "recipe.json"
     earlier = json.loads(path.read_text()) if path.exists() else []
     rows = {(r["world"], r["variant"]): r for r in earlier if r["world"] in WORLDS and r["variant"] in VARIANTS}
-    variants = ["recipe", *(v for v in args.variants if v != "recipe")]  # the recipe first: every row's baseline
+    variants = [BASELINE, *(v for v in args.variants if v != BASELINE)]  # the baseline first: every row's pair
     for world in args.worlds:  # refuse a pairing that cannot be built before training any row
         for variant in variants:
             row_config(world, variant, args.root)

@@ -33,6 +33,7 @@ def test_variants_of_the_feature_world_configs(name):
     assert (plain.train.optimizer, plain.train.schedule, plain.train.learning_rate) == ("adam", "constant", 1e-3)
     assert (plain.model.encoder.whiten, plain.data.jitter, plain.train.num_epochs) == (0, 0, recipe.train.num_epochs)
     assert recipe.data.horizon == paper.data.horizon == int(name[-1])
+    assert (recipe.train.action_dropout, plain.train.action_dropout, paper.train.action_dropout) == (0.25, 0.0, 0.0)
     with pytest.raises(ValueError, match=r"config variant must be one of .* got 'papr'"):
         get_config(name, "papr")
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from experiments import recipe, ur5_states
+from plate_jax.config import synthetic_config
 from plate_jax.models import PlanningTransformer
 from plate_jax.models.plate import init_cache
 
@@ -49,36 +50,36 @@ def test_probe_reads_a_linear_offset_exactly_and_r2_of_the_mean_is_zero():
 
 def test_validation_summary_is_each_variants_mean_and_worst_difference_over_its_worlds():
     rows = [
-        {"world": "a", "variant": "recipe", "val_sr": 0.50},
+        {"world": "a", "variant": "round 2", "val_sr": 0.50},
         {"world": "a", "variant": "x", "val_sr": 0.54},
-        {"world": "b", "variant": "recipe", "val_sr": 0.30},
+        {"world": "b", "variant": "round 2", "val_sr": 0.30},
         {"world": "b", "variant": "x", "val_sr": 0.28},
         {"world": "b", "variant": "y", "val_sr": 0.31},
-        {"world": "c", "variant": "y", "val_sr": 0.90},  # no recipe row on c: not compared
+        {"world": "c", "variant": "y", "val_sr": 0.90},  # no round 2 row on c: not compared
     ]
     x, y = recipe.validation_summary(rows)
     assert (x["variant"], x["worlds"], y["variant"], y["worlds"]) == ("x", ["a", "b"], "y", ["b"])
     np.testing.assert_allclose([x["mean"], x["worst"], y["mean"], y["worst"]], [0.01, -0.02, 0.01, 0.01])
 
 
-def test_paired_differences_are_each_splits_sr_minus_the_recipes_on_its_own_windows():
-    """Validation and test have their own windows: the recipe right on every validation window and on none of the
+def test_paired_differences_are_each_splits_sr_minus_the_baselines_on_its_own_windows():
+    """Validation and test have their own windows: the baseline right on every validation window and on none of the
     test windows, the variant right on half of each."""
     split = lambda n: SimpleNamespace(actions=np.zeros((n, 3), np.int32), video=np.arange(n))  # noqa: E731
     data = SimpleNamespace(val=split(8), test=split(6))
     right, wrong = np.zeros((1, 3), np.int32), np.ones((1, 3), np.int32)
     runs = {
-        "recipe": {"plans": {"val": np.repeat(right, 8, 0), "test": np.repeat(wrong, 6, 0)}, "data": data, "seed": 0},
+        "round 2": {"plans": {"val": np.repeat(right, 8, 0), "test": np.repeat(wrong, 6, 0)}, "data": data, "seed": 0},
         "x": {"plans": {"val": np.concatenate([np.repeat(right, 4, 0), np.repeat(wrong, 4, 0)]),
                         "test": np.concatenate([np.repeat(right, 3, 0), np.repeat(wrong, 3, 0)])}},
     }  # fmt: skip
-    rows = {"recipe": {}, "x": {}}
+    rows = {"round 2": {}, "x": {}}
     recipe.paired_differences(rows, runs)
-    assert rows["recipe"] == {}
-    np.testing.assert_allclose([rows["x"]["val_sr_minus_recipe"], rows["x"]["test_sr_minus_recipe"]], [-0.5, 0.5])
+    assert rows["round 2"] == {}
+    np.testing.assert_allclose([rows["x"]["val_sr_minus_baseline"], rows["x"]["test_sr_minus_baseline"]], [-0.5, 0.5])
     (val_low, val_high), (test_low, test_high) = (
-        rows["x"]["val_sr_minus_recipe_interval"],
-        rows["x"]["test_sr_minus_recipe_interval"],
+        rows["x"]["val_sr_minus_baseline_interval"],
+        rows["x"]["test_sr_minus_baseline_interval"],
     )
     assert val_low < -0.5 < val_high < 0 < test_low < 0.5 < test_high
 
@@ -96,5 +97,10 @@ def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name
                 for part in key.split("."):
                     node = node[part]
                 assert node == value, (world, variant, key)
+    row = lambda variant: recipe.row_config("synthetic_t3", variant, root="").to_dict()  # noqa: E731
+    baseline, default = row(recipe.BASELINE), row("the recipe: round 2 with action dropout 0.25")
+    assert default == synthetic_config(3).to_dict()  # the configs' default, as it is
+    assert baseline["train"].pop("action_dropout") == 0.0 and default["train"].pop("action_dropout") == 0.25
+    assert baseline == default  # round 2 is the recipe without action dropout, and nothing else
     ur5 = recipe.row_config("ur5_t3", "with the recipe's optimiser", root="")
     assert (ur5.train.optimizer, ur5.train.schedule, ur5.model.encoder.kind) == ("adamw", "cosine", "conv")
