@@ -16,7 +16,7 @@ gap 5), synthetic_t3/tasks18 (18 tasks). On ur5_t3 and ur5_t4 (configs/ur5_t*.py
 smoothing, "trained for 80 epochs" doubles the configured 40, and test SR is over the offline windows of the 50
 evaluation episodes (closed loop: evaluate.py, Table II). Each row trains into WORKDIR/<world>/<variant> (a
 finished run is reused, an unfinished one resumes), with one seed. Writes experiments/results/recipe.{json,md},
-keeping the rows of worlds and variants not run this time; the .md ends with each variant's validation SR minus the
+keeping the rows of worlds and variants not run this time; the .md ends with each variant's validation SR minus
 round 2's over the worlds where it ran (the mean and the worst world: a lever's value is chosen across worlds).
 """
 
