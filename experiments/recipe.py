@@ -1,10 +1,11 @@
 """The training recipe's ablation: for each world, validation SR and then test SR (greedy, with its bootstrap
-interval over test videos; on both splits, the paired difference to round 2's) of round 2 (the recipe without
-action dropout, every row's baseline), of the recipe (`configs/<world>.py`, the default: round 2 with action dropout
-0.25) and of the variants around them that chose it (VARIANTS: each lever of round 2 left out or changed, other rates
-of action dropout, round 1's recipe with the paper's encoder, round 1's candidate with temporal jitter and without
-each of its levers), of the settings before it (`configs/<world>.py:plain`: Adam at 1e-3, constant, for as many
-epochs, every lever off), and of the paper's settings (`configs/<world>.py:paper`).
+interval over test videos; on both splits, the paired difference to the row it is paired with: round 2's, or the
+recipe's for round 4's candidates, PAIRED_WITH) of round 2 (the recipe without action dropout), of the recipe
+(`configs/<world>.py`, the default: round 2 with action dropout 0.25) and of the variants around them (VARIANTS: each
+lever of round 2 left out or changed, other rates of action dropout, round 1's recipe with the paper's encoder, round
+1's candidate with temporal jitter and without each of its levers, round 4's changes to the recipe), of the settings
+before it (`configs/<world>.py:plain`: Adam at 1e-3, constant, for as many epochs, every lever off), and of the
+paper's settings (`configs/<world>.py:paper`).
 
     python -m experiments.recipe [--worlds synthetic_t3 real_annotations_t3 ...] [--workdir workdirs/recipe]
                                  [--variants "round 2" paper ...] [--root DATA_ROOT]
@@ -14,10 +15,11 @@ test): synthetic_t3/seed1 (another world seed), synthetic_t3/noisy (features.noi
 gap 5), synthetic_t3/tasks18 (18 tasks). On ur5_t3 and ur5_t4 (configs/ur5_t*.py, which have no recipe) the "round
 2" row is the configured run, "with the recipe's optimiser" adds the feature recipe's AdamW, cosine schedule and label
 smoothing, "trained for 80 epochs" doubles the configured 40, and test SR is over the offline windows of the 50
-evaluation episodes (closed loop: evaluate.py, Table II). Each row trains into WORKDIR/<world>/<variant> (a
-finished run is reused, an unfinished one resumes), with one seed. Writes experiments/results/recipe.{json,md},
-keeping the rows of worlds and variants not run this time; the .md ends with each variant's validation SR minus
-round 2's over the worlds where it ran (the mean and the worst world: a lever's value is chosen across worlds).
+evaluation episodes (closed loop: evaluate.py, Table II). Each row, and the row it is paired with, trains into
+WORKDIR/<world>/<variant> (a finished run is reused, an unfinished one resumes), with one seed. Writes
+experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run this time (and a row's
+difference to a pair not run this time); the .md ends with each variant's validation SR minus its pair's over the
+worlds where both ran (the mean and the worst world: a lever's value is chosen across worlds).
 """
 
 from __future__ import annotations
@@ -59,7 +61,8 @@ WORLDS = {  # name: (config file, overrides)
 # from a candidate with temporal jitter, which it then left out; round 2 widened the encoder and the state, lowered
 # the state loss's weight and added noise to the training features; round 3 added action dropout. Each row is the
 # recipe (plate_jax.config.recipe, the configs' default) with these fields set.
-BASELINE = "round 2"  # every row's validation and test SR are paired with this row's
+BASELINE = "round 2"  # every row's validation and test SR are paired with this row's, unless PAIRED_WITH says
+RECIPE = "the recipe: round 2 with action dropout 0.25"
 ROUND_2 = {"train.action_dropout": 0.0}
 ROUND_1 = {**ROUND_2, "model.encoder.hidden": 64, "model.encoder.state_dim": 32, "loss.state_weight": 1.0,
            "train.feature_noise": 0.0}  # fmt: skip
@@ -79,7 +82,7 @@ VARIANTS = {  # name: (config variant, overrides)
     BASELINE: ("", ROUND_2),
     "round 2 without feature noise": ("", {**ROUND_2, "train.feature_noise": 0.0}),
     "round 2 with feature noise 1.0": ("", {**ROUND_2, "train.feature_noise": 1.0}),
-    "the recipe: round 2 with action dropout 0.25": ("", {"train.action_dropout": 0.25}),
+    RECIPE: ("", {"train.action_dropout": 0.25}),
     "round 2 with action dropout 0.5": ("", {"train.action_dropout": 0.5}),
     "round 2 with action dropout 0.75": ("", {"train.action_dropout": 0.75}),
     "round 1 (the paper's encoder: hidden 64, state 32, state weight 1)": ("", ROUND_1),
@@ -91,7 +94,16 @@ VARIANTS = {  # name: (config variant, overrides)
     "trained for 80 epochs": ("", {"train.num_epochs": 80}),  # UR5 picks its last checkpoint at 40
     "before the recipe": ("plain", {}),
     "paper": ("paper", {}),
+    "the recipe for 130 epochs": ("", {"train.num_epochs": 130}),  # at T = 4, as many steps as 100 at T = 3
+    "the recipe with the goal state in every token": ("", {"model.plate.goal_input": True}),
 }
+# Round 4's candidates change the recipe itself: each is paired with it.
+PAIRED_WITH = dict.fromkeys(["the recipe for 130 epochs", "the recipe with the goal state in every token"], RECIPE)
+
+
+def baseline(variant: str) -> str | None:
+    """The row a variant's SR is paired with: round 2, the recipe for a change to the recipe, none for round 2."""
+    return None if variant == BASELINE else PAIRED_WITH.get(variant, BASELINE)
 
 
 def row_config(world: str, variant: str, root: str):
@@ -133,14 +145,14 @@ def run(world: str, variant: str, workdir: Path, root: str) -> tuple[dict, dict]
 
 
 def paired_differences(rows: dict[str, dict], runs: dict[str, dict]) -> None:
-    """Each row's validation and test SR minus the baseline's (round 2) on the same resamples of that split's videos,
-    set in the row."""
-    baseline = runs[BASELINE]
-    comparisons = [(name, BASELINE) for name in runs if name != BASELINE]
+    """Each row's validation and test SR minus its baseline's on the same resamples of that split's videos, set in the
+    row, for the rows whose baseline ran (all runs are of one world)."""
+    first = next(iter(runs.values()))
+    comparisons = [(name, baseline(name)) for name in runs if baseline(name) in runs]
     for split in SPLITS:
-        windows, plans = getattr(baseline["data"], split), {name: run["plans"][split] for name, run in runs.items()}
+        windows, plans = getattr(first["data"], split), {name: run["plans"][split] for name, run in runs.items()}
         _, differences = metrics.planner_table(
-            plans, windows.actions, comparisons, groups=windows.video, seed=baseline["seed"]
+            plans, windows.actions, comparisons, groups=windows.video, seed=first["seed"]
         )
         for difference in differences:
             row = rows[difference["method"]]
@@ -149,16 +161,17 @@ def paired_differences(rows: dict[str, dict], runs: dict[str, dict]) -> None:
 
 
 def validation_summary(rows: list[dict]) -> list[dict]:
-    """Each variant's validation SR minus the baseline's (round 2), over the worlds where both ran: the mean and the
-    worst world (how a lever's value is chosen across worlds, on validation)."""
-    baseline = {r["world"]: r["val_sr"] for r in rows if r["variant"] == BASELINE}
+    """Each variant's validation SR minus its baseline's, over the worlds where both ran: the mean and the worst world
+    (how a lever's value is chosen across worlds, on validation)."""
+    val_sr = {(r["world"], r["variant"]): r["val_sr"] for r in rows}
     differences: dict[str, dict[str, float]] = {}
     for r in rows:
-        if r["variant"] != BASELINE and r["world"] in baseline:
-            differences.setdefault(r["variant"], {})[r["world"]] = r["val_sr"] - baseline[r["world"]]
+        if (r["world"], baseline(r["variant"])) in val_sr:
+            paired = val_sr[r["world"], baseline(r["variant"])]
+            differences.setdefault(r["variant"], {})[r["world"]] = r["val_sr"] - paired
     return [
-        {"variant": variant, "worlds": list(by_world), "mean": sum(by_world.values()) / len(by_world),
-         "worst": min(by_world.values())}
+        {"variant": variant, "paired_with": baseline(variant), "worlds": list(by_world),
+         "mean": sum(by_world.values()) / len(by_world), "worst": min(by_world.values())}
         for variant, by_world in differences.items()
     ]  # fmt: skip
 
@@ -180,8 +193,8 @@ def markdown_row(r: dict) -> str:
     last = f"{100 * steps['last_after_right']:.1f} / {100 * steps['last_after_wrong']:.1f}" if steps else ""
     test_sr = f"{100 * r['test_sr']:.1f} [{100 * low:.1f}, {100 * high:.1f}]"
     return (
-        f"| {r['world']} | {r['variant']} | {100 * r['val_sr']:.1f} | {val_difference} | {test_sr} | {test_difference} "
-        f"| {last} |"
+        f"| {r['world']} | {r['variant']} | {baseline(r['variant']) or ''} | {100 * r['val_sr']:.1f} "
+        f"| {val_difference} | {test_sr} | {test_difference} | {last} |"
     )
 
 
@@ -190,24 +203,27 @@ def to_markdown(rows: list[dict]) -> str:
         "# The training recipe's ablation",
         "",
         "Greedy planning, one seed, the checkpoint with the best validation SR. Test SR: value [95% bootstrap interval "
-        "over test videos]; minus round 2's (on validation and on test): the paired difference on the same "
+        "over test videos]; minus the paired row's (on validation and on test): the paired difference on the same "
         "resamples of that split's videos. The recipe is chosen on validation SR, never on test.",
         "",
-        "| world | variant | validation SR % | validation SR minus round 2's, points | test SR % | test SR minus "
-        "round 2's, points | test accuracy % of the last step, after a right / a wrong step before |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| world | variant | paired with | validation SR % | validation SR minus the paired row's, points | test SR % "
+        "| test SR minus the paired row's, points | test accuracy % of the last step, after a right / a wrong step "
+        "before |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     lines += [markdown_row(r) for r in rows]
     lines += [
         "",
-        "Validation SR minus round 2's, over the worlds where the variant ran (points):",
+        "Validation SR minus the paired row's, over the worlds where both ran (points):",
         "",
-        "| variant | worlds | mean | worst world |",
-        "| --- | --- | --- | --- |",
+        "| variant | paired with | worlds | mean | worst world |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for s in validation_summary(rows):
         worlds = ", ".join(s["worlds"])
-        lines.append(f"| {s['variant']} | {worlds} | {100 * s['mean']:+.1f} | {100 * s['worst']:+.1f} |")
+        lines.append(
+            f"| {s['variant']} | {s['paired_with']} | {worlds} | {100 * s['mean']:+.1f} | {100 * s['worst']:+.1f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -221,7 +237,7 @@ def main() -> None:
     path = RESULTS / "recipe.json"
     earlier = json.loads(path.read_text()) if path.exists() else []
     rows = {(r["world"], r["variant"]): r for r in earlier if r["world"] in WORLDS and r["variant"] in VARIANTS}
-    variants = [BASELINE, *(v for v in args.variants if v != BASELINE)]  # the baseline first: every row's pair
+    variants = list(dict.fromkeys([*filter(None, map(baseline, args.variants)), *args.variants]))  # and their pairs
     for world in args.worlds:  # refuse a pairing that cannot be built before training any row
         for variant in variants:
             row_config(world, variant, args.root)
@@ -229,7 +245,8 @@ def main() -> None:
         runs = {}
         for variant in variants:
             slug = re.sub(r"[^a-z0-9]+", "_", variant).strip("_")
-            rows[world, variant], runs[variant] = run(world, variant, args.workdir / world / slug, args.root)
+            row, runs[variant] = run(world, variant, args.workdir / world / slug, args.root)
+            rows[world, variant] = {**rows.get((world, variant), {}), **row}  # a pair not run keeps its difference
             print(markdown_row(rows[world, variant]), flush=True)
         paired_differences({v: rows[world, v] for v in runs}, runs)
     order = {key: i for i, key in enumerate((w, v) for w in WORLDS for v in VARIANTS)}

@@ -44,11 +44,12 @@ def passes(model, variables, obs_BxNxO, actions_BxT):
     states = model.apply(variables, obs_BxNxO, obs_BxNxO[:, -1], method=model.encode)
     prev = jnp.concatenate([jnp.full_like(actions_BxT[:, :1], -1), actions_BxT[:, :-1]], 1)
     inputs = states[:, :-1]
-    observed_next, observed_logits, _ = model.apply(variables, inputs, prev, method=model.step)
+    goal = states[:, -1]  # f(o_g, o_g)
+    observed_next, observed_logits, _ = model.apply(variables, inputs, prev, goal, method=model.step)
     next_states, logits = observed_next, observed_logits
     for _ in range(actions_BxT.shape[1] - 1):
         inputs = jnp.concatenate([states[:, :1], next_states[:, :-1]], 1)
-        next_states, logits, _ = model.apply(variables, inputs, prev, method=model.step)
+        next_states, logits, _ = model.apply(variables, inputs, prev, goal, method=model.step)
     return {"states": states, "observed_next": observed_next, "observed_logits": observed_logits,
             "open_loop_next": next_states, "open_loop_logits": logits}  # fmt: skip
 

@@ -29,7 +29,7 @@ def test_open_loop_passes_equal_decoding_on_the_models_own_states():
     cache, state, nexts, logits = init_cache(MODEL, 4), out["states"][:, :1], [], []
     for t in range(3):
         state, logits_t, cache = MODEL.apply(
-            variables, state, prev[:, t : t + 1], index=t, cache=cache, method=MODEL.step
+            variables, state, prev[:, t : t + 1], out["states"][:, -1], index=t, cache=cache, method=MODEL.step
         )
         nexts.append(state)
         logits.append(logits_t)
@@ -48,7 +48,8 @@ def test_probe_reads_a_linear_offset_exactly_and_r2_of_the_mean_is_zero():
     assert abs(ur5_states.r2(np.broadcast_to(offsets.mean(0), offsets.shape), offsets)) < 1e-12
 
 
-def test_validation_summary_is_each_variants_mean_and_worst_difference_over_its_worlds():
+def test_validation_summary_is_each_variants_mean_and_worst_difference_from_its_pair_over_its_worlds():
+    longer = "the recipe for 130 epochs"  # paired with the recipe, not with round 2
     rows = [
         {"world": "a", "variant": "round 2", "val_sr": 0.50},
         {"world": "a", "variant": "x", "val_sr": 0.54},
@@ -56,10 +57,15 @@ def test_validation_summary_is_each_variants_mean_and_worst_difference_over_its_
         {"world": "b", "variant": "x", "val_sr": 0.28},
         {"world": "b", "variant": "y", "val_sr": 0.31},
         {"world": "c", "variant": "y", "val_sr": 0.90},  # no round 2 row on c: not compared
+        {"world": "c", "variant": recipe.RECIPE, "val_sr": 0.40},
+        {"world": "c", "variant": longer, "val_sr": 0.43},
+        {"world": "a", "variant": longer, "val_sr": 0.99},  # no recipe row on a: not compared
     ]
-    x, y = recipe.validation_summary(rows)
+    x, y, longer_row = recipe.validation_summary(rows)  # the recipe has no round 2 row on c: not compared
     assert (x["variant"], x["worlds"], y["variant"], y["worlds"]) == ("x", ["a", "b"], "y", ["b"])
     np.testing.assert_allclose([x["mean"], x["worst"], y["mean"], y["worst"]], [0.01, -0.02, 0.01, 0.01])
+    assert (longer_row["variant"], longer_row["paired_with"], longer_row["worlds"]) == (longer, recipe.RECIPE, ["c"])
+    np.testing.assert_allclose([longer_row["mean"], longer_row["worst"]], [0.03, 0.03])
 
 
 def test_paired_differences_are_each_splits_sr_minus_the_baselines_on_its_own_windows():
@@ -82,6 +88,24 @@ def test_paired_differences_are_each_splits_sr_minus_the_baselines_on_its_own_wi
         rows["x"]["test_sr_minus_baseline_interval"],
     )
     assert val_low < -0.5 < val_high < 0 < test_low < 0.5 < test_high
+
+
+def test_a_change_to_the_recipe_is_paired_with_the_recipe_and_a_pair_not_run_is_not_computed():
+    split = lambda n: SimpleNamespace(actions=np.zeros((n, 3), np.int32), video=np.arange(n))  # noqa: E731
+    data = SimpleNamespace(val=split(4), test=split(4))
+    right, wrong = np.zeros((2, 3), np.int32), np.ones((2, 3), np.int32)
+    longer = "the recipe for 130 epochs"
+    runs = {
+        recipe.RECIPE: {"plans": {"val": np.concatenate([right, right]), "test": np.concatenate([wrong, wrong])},
+                        "data": data, "seed": 0},
+        longer: {"plans": {"val": np.concatenate([right, wrong]), "test": np.concatenate([right, wrong])}},
+    }  # fmt: skip
+    rows = {recipe.RECIPE: {"val_sr_minus_baseline": 0.1}, longer: {}}  # the recipe's pair (round 2) did not run
+    recipe.paired_differences(rows, runs)
+    assert rows[recipe.RECIPE] == {"val_sr_minus_baseline": 0.1}
+    np.testing.assert_allclose(
+        [rows[longer]["val_sr_minus_baseline"], rows[longer]["test_sr_minus_baseline"]], [-0.5, 0.5]
+    )
 
 
 def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name():

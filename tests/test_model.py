@@ -49,19 +49,38 @@ def test_hidden_previous_actions_are_fed_as_the_bos_vector(setup):
     assert not np.allclose(logits_hidden[:, 2], logits_shown[:, 2])
 
 
-def test_cached_decoding_equals_the_full_pass(setup):
-    obs, actions, params = setup
-    states, next_full, logits_full = MODEL.apply(params, obs, actions)
+@pytest.mark.parametrize("goal_input", [False, True])
+def test_cached_decoding_equals_the_full_pass(setup, goal_input):
+    obs, actions, _ = setup
+    model = MODEL.clone(goal_input=goal_input)
+    params = model.init(jax.random.key(1), obs, actions)
+    states, next_full, logits_full = model.apply(params, obs, actions)
     prev = jnp.concatenate([jnp.full((3, 1), -1), actions[:, :-1]], 1)
-    cache, logits, nexts = init_cache(MODEL, 3), [], []
+    cache, logits, nexts = init_cache(model, 3), [], []
     for t in range(4):
-        next_t, logits_t, cache = MODEL.apply(
-            params, states[:, t : t + 1], prev[:, t : t + 1], index=t, cache=cache, method=MODEL.step
+        next_t, logits_t, cache = model.apply(
+            params, states[:, t : t + 1], prev[:, t : t + 1], states[:, -1], index=t, cache=cache, method=model.step
         )
         logits.append(logits_t)
         nexts.append(next_t)
     np.testing.assert_allclose(jnp.concatenate(logits, 1), logits_full, atol=1e-5)
     np.testing.assert_allclose(jnp.concatenate(nexts, 1), next_full, atol=1e-5)
+
+
+def test_the_goal_state_enters_every_token_only_with_goal_input(setup):
+    obs, actions, _ = setup
+    states, prev = (
+        jax.random.normal(jax.random.key(2), (3, 4, 32)),
+        jnp.concatenate([jnp.full((3, 1), -1), actions[:, :-1]], 1),
+    )
+    goals = jax.random.normal(jax.random.key(3), (2, 3, 32))
+    for goal_input in (False, True):
+        model = MODEL.clone(goal_input=goal_input)
+        params = model.init(jax.random.key(1), obs, actions)
+        (next_a, logits_a, _), (next_b, logits_b, _) = (
+            model.apply(params, states, prev, g, method=model.step) for g in goals
+        )
+        assert np.allclose(logits_a, logits_b) != goal_input and np.allclose(next_a, next_b) != goal_input
 
 
 def test_state_encoder_is_a_layer_norm_and_dense_on_the_concatenated_pair():

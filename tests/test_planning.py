@@ -89,12 +89,13 @@ def test_transition_prior_counts_training_plans():
         transition_log_prior(np.zeros((1, 2), int), 3, smoothing=0.0)
 
 
-def plate_reference(params, obs_O, goal_O, actions):
+def plate_reference(model, params, obs_O, goal_O, actions):
     """log p of a fixed plan and its states, re-running the transformer on the whole prefix at every step (no cache)."""
-    states = MODEL.apply(params, obs_O[None, None], goal_O[None], method=MODEL.encode)  # [1, 1, S]
+    start_S, goal_S = model.apply(params, jnp.stack([obs_O, goal_O])[None], goal_O[None], method=model.encode)[0]
+    states, goal_1xS = start_S[None, None], goal_S[None]  # [1, 1, S], [1, S]
     prev, log_prob = jnp.array([[-1]]), 0.0
     for t, action in enumerate(actions):
-        next_states, logits, _ = MODEL.apply(params, states, prev, method=MODEL.step)
+        next_states, logits, _ = model.apply(params, states, prev, goal_1xS, method=model.step)
         log_prob += jax.nn.log_softmax(logits[0, t])[action]
         states = jnp.concatenate([states, next_states[:, t : t + 1]], 1)
         prev = jnp.concatenate([prev, jnp.array([[action]])], 1)
@@ -112,17 +113,18 @@ def ddn_reference(model, params, obs_O, goal_O, actions):
     return float(log_prob), jnp.stack(states)
 
 
-@pytest.mark.parametrize("kind", ["plate", "ddn"])
+@pytest.mark.parametrize("kind", ["plate", "plate with the goal state in every token", "ddn"])
 def test_exhaustive_beam_equals_brute_force_with_the_cached_decode(kind):
     """K >= V^T returns every plan, sorted; scores and states equal re-running the model on each whole prefix."""
-    model = MODEL if kind == "plate" else DDN(num_actions=3, hidden=16)
+    models = {"plate": MODEL, "ddn": DDN(num_actions=3, hidden=16)}
+    model = models.get(kind) or MODEL.clone(goal_input=True)
     params = init(model)
     result = plan(model, params, OBS[:2, 0], OBS[:2, -1], horizon=3, beam_size=27)
     for i in range(2):
         brute = {}
         for actions in itertools.product(range(3), repeat=3):
-            if kind == "plate":
-                brute[actions] = plate_reference(params, OBS[i, 0], OBS[i, -1], actions)
+            if kind != "ddn":
+                brute[actions] = plate_reference(model, params, OBS[i, 0], OBS[i, -1], actions)
             else:
                 brute[actions] = ddn_reference(model, params, OBS[i, 0], OBS[i, -1], actions)
         order = sorted(brute, key=lambda a: -brute[a][0])
@@ -138,10 +140,10 @@ def test_beam_size_one_is_greedy():
     for i in range(len(OBS)):
         actions = []
         for _ in range(3):  # step by step: the most likely next action given the greedy prefix
-            candidates = [plate_reference(params, OBS[i, 0], OBS[i, -1], (*actions, a))[0] for a in range(3)]
+            candidates = [plate_reference(MODEL, params, OBS[i, 0], OBS[i, -1], (*actions, a))[0] for a in range(3)]
             actions.append(int(np.argmax(candidates)))
         assert result.actions[i].tolist() == actions
-        log_prob, states = plate_reference(params, OBS[i, 0], OBS[i, -1], actions)
+        log_prob, states = plate_reference(MODEL, params, OBS[i, 0], OBS[i, -1], actions)
         assert float(result.log_prob[i]) == pytest.approx(log_prob, rel=1e-5)
         np.testing.assert_allclose(result.states[i], states, atol=1e-5)
     assert len({tuple(a) for a in np.asarray(result.actions).tolist()}) > 1  # not a constant plan
@@ -197,12 +199,12 @@ def test_bad_horizons_and_shapes_are_refused_at_trace_time():
 
 def next_log_probs(params, obs_O, goal_O, prefix):
     """log p(a | prefix) [V] of the next action, re-running the transformer on the whole prefix (no cache)."""
-    states = MODEL.apply(params, obs_O[None, None], goal_O[None], method=MODEL.encode)
-    prev = jnp.array([[-1, *prefix]])
+    start_S, goal_S = MODEL.apply(params, jnp.stack([obs_O, goal_O])[None], goal_O[None], method=MODEL.encode)[0]
+    states, goal_1xS, prev = start_S[None, None], goal_S[None], jnp.array([[-1, *prefix]])
     for t in range(len(prefix)):  # the predicted states of the prefix, step by step
-        next_states, _, _ = MODEL.apply(params, states, prev[:, : t + 1], method=MODEL.step)
+        next_states, _, _ = MODEL.apply(params, states, prev[:, : t + 1], goal_1xS, method=MODEL.step)
         states = jnp.concatenate([states, next_states[:, t : t + 1]], 1)
-    _, logits, _ = MODEL.apply(params, states, prev, method=MODEL.step)
+    _, logits, _ = MODEL.apply(params, states, prev, goal_1xS, method=MODEL.step)
     return jax.nn.log_softmax(logits[0, len(prefix)])
 
 

@@ -1,8 +1,9 @@
 """PlaTe's networks (paper section III) in flax.linen.
 
 The encoder f (models.encoders) maps (o_t, o_g) to a latent state s_t. PlanningTransformer reads tokens
-concat(s_t, onehot(a_{t-1})) (a_0 = zeros, the BOS token) through a causal pre-LayerNorm transformer and predicts, at
-each position t, the next state s_hat_{t+1} and the logits of a_t. Training is teacher-forced over the whole sequence;
+concat(s_t, onehot(a_{t-1})) (a_0 = zeros, the BOS token; with goal_input also the goal state s_g = f(o_g, o_g))
+through a causal pre-LayerNorm transformer and predicts, at each position t, the next state s_hat_{t+1} and the logits
+of a_t. Training is teacher-forced over the whole sequence;
 decoding runs one token at a time with an explicit key-value cache (a pytree in and out), so planning costs one token
 per step.
 """
@@ -79,6 +80,8 @@ class PlanningTransformer(nn.Module):
     state_noise: float = 0.0  # training: Gaussian noise of this std on the states s_2.. fed to the transformer
     state_inputs: str = "observed"  # observed: s_2.. = f(o_t, o_g) (the paper's teacher forcing) | predicted: the
     #                                 model's own s_hat_t, as planning feeds them
+    goal_input: bool = False  # every token also carries s_g = f(o_g, o_g) (the paper's Fig. 2: the goal state is an
+    #                           input to both the action and the state model), not only through s_t = f(o_t, o_g)
 
     def setup(self):
         if self.state_inputs not in ("observed", "predicted"):
@@ -119,22 +122,31 @@ class PlanningTransformer(nn.Module):
         if self.state_noise and not deterministic:  # s_2.. are predicted when planning, never exact: s_1 is exact
             noise_BxTxS = jax.random.normal(self.make_rng("dropout"), inputs_BxTxS.shape).at[:, 0].set(0.0)
             inputs_BxTxS = inputs_BxTxS + self.state_noise * noise_BxTxS
-        next_BxTxS, logits_BxTxV, _ = self.step(inputs_BxTxS, prev_BxT, deterministic=deterministic)
+        goal_BxS = states_BxNxS[:, -1]  # f(o_{T+1}, o_g) = f(o_g, o_g)
+        next_BxTxS, logits_BxTxV, _ = self.step(inputs_BxTxS, prev_BxT, goal_BxS, deterministic=deterministic)
         if self.state_inputs == "predicted":  # T - 1 more passes: position t then sees s_1, s_hat_2.., s_hat_t
             predicted_BxTxS = next_BxTxS
             for _ in range(actions_BxT.shape[1] - 1):
                 inputs_BxTxS = jnp.concatenate([states_BxNxS[:, :1], predicted_BxTxS[:, :-1]], 1)
-                predicted_BxTxS, logits_BxTxV, _ = self.step(inputs_BxTxS, prev_BxT, deterministic=deterministic)
+                predicted_BxTxS, logits_BxTxV, _ = self.step(
+                    inputs_BxTxS, prev_BxT, goal_BxS, deterministic=deterministic
+                )
         return states_BxNxS, next_BxTxS, logits_BxTxV
 
     def encode(self, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
         """s_t = f(o_t, o_g) for every t: [B, N, S]."""
         return self.state_encoder(obs_BxNxO, goal_BxO)
 
-    def step(self, states_BxQxS, prev_actions_BxQ, *, index=0, cache: Cache | None = None, deterministic=True):
-        """Tokens at positions index..index+Q-1 (prev action -1 is BOS): next states, action logits, updated cache."""
+    def step(
+        self, states_BxQxS, prev_actions_BxQ, goal_BxS, *, index=0, cache: Cache | None = None, deterministic=True
+    ):
+        """Tokens at positions index..index+Q-1 (prev action -1 is BOS; the goal state enters them with goal_input):
+        next states, action logits, updated cache."""
         onehot_BxQxV = jax.nn.one_hot(prev_actions_BxQ, self.num_actions)  # -1 -> the zero vector
-        x = self.token_proj(jnp.concatenate([states_BxQxS, onehot_BxQxV], -1))
+        parts = [states_BxQxS, onehot_BxQxV]
+        if self.goal_input:
+            parts.append(jnp.broadcast_to(goal_BxS[:, None], states_BxQxS.shape))
+        x = self.token_proj(jnp.concatenate(parts, -1))
         x = x + jax.lax.dynamic_slice_in_dim(self.pos_embed, index, x.shape[1])[None]
         new_cache = []
         for layer, block in enumerate(self.blocks):
@@ -144,18 +156,21 @@ class PlanningTransformer(nn.Module):
         return self.state_head(x), self.action_head(x), (None if cache is None else new_cache)
 
     def plan_start(self, obs_O, goal_O, num_beams: int, horizon: int):
-        """The planning interface (planning.py): s_1 = f(o_1, o_g) and an empty cache of `horizon` tokens per beam."""
+        """The planning interface (planning.py): s_1 = f(o_1, o_g), and the carry per beam: an empty cache of
+        `horizon` tokens and the goal state s_g = f(o_g, o_g)."""
         if horizon > self.max_len:
             raise ValueError(f"horizon {horizon} exceeds the model's max_len {self.max_len} (the trained T)")
-        return self.encode(obs_O[None, None], goal_O[None])[0, 0], init_cache(self, num_beams, horizon)
+        start_S, goal_S = self.encode(jnp.stack([obs_O, goal_O])[None], goal_O[None])[0]
+        return start_S, (init_cache(self, num_beams, horizon), jnp.broadcast_to(goal_S, (num_beams, len(goal_S))))
 
-    def plan_step(self, states_KxS, prev_actions_K, index, cache: Cache):
+    def plan_step(self, states_KxS, prev_actions_K, index, carry: tuple[Cache, jax.Array]):
         """One token per beam: the action logits and s_hat_{t+1} (the same whichever action is taken)."""
+        cache, goal_KxS = carry
         next_Kx1xS, logits_Kx1xV, cache = self.step(
-            states_KxS[:, None], prev_actions_K[:, None], index=index, cache=cache
+            states_KxS[:, None], prev_actions_K[:, None], goal_KxS, index=index, cache=cache
         )
         next_KxVxS = jnp.broadcast_to(next_Kx1xS, (len(states_KxS), self.num_actions, self.state_dim))
-        return logits_Kx1xV[:, 0], next_KxVxS, cache
+        return logits_Kx1xV[:, 0], next_KxVxS, (cache, goal_KxS)
 
 
 def init_cache(model: PlanningTransformer, batch_size: int, length: int | None = None) -> Cache:
