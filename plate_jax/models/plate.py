@@ -3,9 +3,8 @@
 The encoder f (models.encoders) maps (o_t, o_g) to a latent state s_t. PlanningTransformer reads tokens
 concat(s_t, onehot(a_{t-1})) (a_0 = zeros, the BOS token; with goal_input also the goal state s_g = f(o_g, o_g))
 through a causal pre-LayerNorm transformer and predicts, at each position t, the next state s_hat_{t+1} and the logits
-of a_t. Training is teacher-forced over the whole sequence;
-decoding runs one token at a time with an explicit key-value cache (a pytree in and out), so planning costs one token
-per step.
+of a_t. Training is teacher-forced over the whole sequence; decoding runs one token at a time with an explicit
+key-value cache (a pytree in and out), so planning costs one token per step.
 """
 
 from __future__ import annotations
