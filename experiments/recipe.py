@@ -1,9 +1,10 @@
 """The training recipe's ablation: for each world, validation SR and then test SR (greedy, with its bootstrap
 interval over test videos; on both splits, the paired difference to the row it is paired with: round 2's, or the
-recipe's for round 4's candidates, PAIRED_WITH) of round 2 (the recipe without action dropout), of the recipe
-(`configs/<world>.py`, the default: round 2 with action dropout 0.25) and of the variants around them (VARIANTS: each
-lever of round 2 left out or changed, other rates of action dropout, round 1's recipe with the paper's encoder, round
-1's candidate with temporal jitter and without each of its levers, round 4's changes to the recipe), of the settings
+round 3's for round 4's candidates, PAIRED_WITH) of round 2 (round 3 without action dropout), of round 3 (round 2 with
+action dropout 0.25), of the recipe (`configs/<world>.py`, the default: round 3 with the goal state in every token)
+and of the variants around them (VARIANTS: each lever of round 2 left out or changed, other rates of action dropout,
+round 1's recipe with the paper's encoder, round 1's candidate with temporal jitter and without each of its levers,
+round 4's candidates, changes to round 3), of the settings
 before it (`configs/<world>.py:plain`: Adam at 1e-3, constant, for as many epochs, every lever off), and of the
 paper's settings (`configs/<world>.py:paper`).
 
@@ -56,14 +57,16 @@ WORLDS = {  # name: (config file, overrides)
     "ur5_t3": ("ur5_t3", {}),
     "ur5_t4": ("ur5_t4", {}),
 }
-# The recipe was chosen in three rounds, each on validation SR. Round 1 kept the paper's encoder (hidden 64, state
+# The recipe was chosen in four rounds, each on validation SR. Round 1 kept the paper's encoder (hidden 64, state
 # 32, state weight 1) and chose whitening, predicted states, weight decay, the cosine schedule and label smoothing
 # from a candidate with temporal jitter, which it then left out; round 2 widened the encoder and the state, lowered
-# the state loss's weight and added noise to the training features; round 3 added action dropout. Each row is the
-# recipe (plate_jax.config.recipe, the configs' default) with these fields set.
+# the state loss's weight and added noise to the training features; round 3 added action dropout; round 4 the goal
+# state in every token. Each row is the recipe (plate_jax.config.recipe, the configs' default) with these fields set.
 BASELINE = "round 2"  # every row's validation and test SR are paired with this row's, unless PAIRED_WITH says
-RECIPE = "the recipe: round 2 with action dropout 0.25"
-ROUND_2 = {"train.action_dropout": 0.0}
+ROUND_3_NAME = "round 3: round 2 with action dropout 0.25"
+RECIPE = "the recipe: round 3 with the goal state in every token"
+ROUND_3 = {"train.action_dropout": 0.25, "model.plate.goal_input": False}
+ROUND_2 = {**ROUND_3, "train.action_dropout": 0.0}
 ROUND_1 = {**ROUND_2, "model.encoder.hidden": 64, "model.encoder.state_dim": 32, "loss.state_weight": 1.0,
            "train.feature_noise": 0.0}  # fmt: skip
 JITTER = {"data.jitter": 1}
@@ -82,9 +85,9 @@ VARIANTS = {  # name: (config variant, overrides)
     BASELINE: ("", ROUND_2),
     "round 2 without feature noise": ("", {**ROUND_2, "train.feature_noise": 0.0}),
     "round 2 with feature noise 1.0": ("", {**ROUND_2, "train.feature_noise": 1.0}),
-    RECIPE: ("", {"train.action_dropout": 0.25}),
-    "round 2 with action dropout 0.5": ("", {"train.action_dropout": 0.5}),
-    "round 2 with action dropout 0.75": ("", {"train.action_dropout": 0.75}),
+    ROUND_3_NAME: ("", ROUND_3),
+    "round 2 with action dropout 0.5": ("", {**ROUND_3, "train.action_dropout": 0.5}),
+    "round 2 with action dropout 0.75": ("", {**ROUND_3, "train.action_dropout": 0.75}),
     "round 1 (the paper's encoder: hidden 64, state 32, state weight 1)": ("", ROUND_1),
     "round 1 with encoder hidden 256": ("", {**ROUND_1, "model.encoder.hidden": 256}),
     "round 1 with state weight 0.1": ("", {**ROUND_1, "loss.state_weight": 0.1}),
@@ -94,15 +97,15 @@ VARIANTS = {  # name: (config variant, overrides)
     "trained for 80 epochs": ("", {"train.num_epochs": 80}),  # UR5 picks its last checkpoint at 40
     "before the recipe": ("plain", {}),
     "paper": ("paper", {}),
-    "the recipe for 130 epochs": ("", {"train.num_epochs": 130}),  # at T = 4, as many steps as 100 at T = 3
-    "the recipe with the goal state in every token": ("", {"model.plate.goal_input": True}),
+    "round 3 for 130 epochs": ("", {**ROUND_3, "train.num_epochs": 130}),  # at T = 4, as many steps as 100 at T = 3
+    RECIPE: ("", {}),
 }
-# Round 4's candidates change the recipe itself: each is paired with it.
-PAIRED_WITH = dict.fromkeys(["the recipe for 130 epochs", "the recipe with the goal state in every token"], RECIPE)
+# Round 4's candidates change round 3: each is paired with it.
+PAIRED_WITH = dict.fromkeys(["round 3 for 130 epochs", RECIPE], ROUND_3_NAME)
 
 
 def baseline(variant: str) -> str | None:
-    """The row a variant's SR is paired with: round 2, the recipe for a change to the recipe, none for round 2."""
+    """The row a variant's SR is paired with: round 2, round 3 for round 4's candidates, none for round 2."""
     return None if variant == BASELINE else PAIRED_WITH.get(variant, BASELINE)
 
 

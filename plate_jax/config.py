@@ -114,7 +114,7 @@ VARIANTS = ("", "plain", "paper")  # configs/FILE.py:VARIANT: "" the recipe; pla
 
 
 def recipe(c: ml_collections.ConfigDict, *, num_epochs: int) -> ml_collections.ConfigDict:
-    """The training recipe for feature worlds (chosen on validation SR in three rounds: experiments/recipe.py). Round
+    """The training recipe for feature worlds (chosen on validation SR in four rounds: experiments/recipe.py). Round
     1: each observation whitened onto its top 128 principal directions, the model fed its own predicted states in
     training as in planning, AdamW with decoupled weight decay, a cosine schedule after a short warm-up at a peak of
     1e-3, and label smoothing; temporal jitter of the training windows (data.jitter) lowered validation SR once the
@@ -123,7 +123,8 @@ def recipe(c: ml_collections.ConfigDict, *, num_epochs: int) -> ml_collections.C
     training features (half of each observation's standard deviation; after whitening, a ridge-like penalty on the
     directions of little variance). Round 3: action dropout 0.25, each previous action fed to the transformer hidden
     in training, so that a wrong step does not drag the next one with it (the rate with the best worst world of
-    validation SR across nine feature worlds)."""
+    validation SR across nine feature worlds). Round 4: the goal state in every token (the paper's Fig. 2), so that
+    the last steps see where the plan must end (validation SR higher on five of six feature worlds)."""
     c.model.encoder.whiten = 128
     c.model.encoder.hidden = 256
     c.model.encoder.state_dim = 128
@@ -138,6 +139,7 @@ def recipe(c: ml_collections.ConfigDict, *, num_epochs: int) -> ml_collections.C
     c.train.warmup_epochs = 5
     c.loss.label_smoothing = 0.1
     c.train.action_dropout = 0.25
+    c.model.plate.goal_input = True
     return c
 
 

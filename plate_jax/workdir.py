@@ -25,8 +25,12 @@ RESUMABLE = (
     "distributed.num_processes",
     "distributed.process_id",
 )
-# What the checkpoint's shapes and meaning depend on: evaluation refuses a config that changes them.
-MODEL_FIELDS = ("model.", "data.horizon")
+
+
+def model_fields(kind: str) -> tuple[str, ...]:
+    """What the shapes and meaning of a checkpoint of model.kind `kind` depend on (its own block, the shared encoder,
+    the horizon): evaluation refuses a config that changes them."""
+    return ("model.kind", "model.encoder.", f"model.{kind}.", "data.horizon")
 
 
 class WorkdirBusy(RuntimeError):
@@ -103,9 +107,9 @@ def _with_new_fields(saved: dict, defaults: dict) -> dict:
 
 
 def check_model(config: ml_collections.ConfigDict, workdir: Path) -> None:
-    """The workdir holds a training run whose model (MODEL_FIELDS) this config describes."""
+    """The workdir holds a training run whose model (model_fields) this config describes."""
     path, saved = _saved_config(workdir)
-    differ = differences(saved, config, path, only=MODEL_FIELDS)
+    differ = differences(saved, config, path, only=model_fields(config.model.kind))
     if differ:
         raise ValueError("the config does not match the checkpoint's model: " + "; ".join(differ))
 

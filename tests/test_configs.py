@@ -34,6 +34,11 @@ def test_variants_of_the_feature_world_configs(name):
     assert (plain.model.encoder.whiten, plain.data.jitter, plain.train.num_epochs) == (0, 0, recipe.train.num_epochs)
     assert recipe.data.horizon == paper.data.horizon == int(name[-1])
     assert (recipe.train.action_dropout, plain.train.action_dropout, paper.train.action_dropout) == (0.25, 0.0, 0.0)
+    assert (recipe.model.plate.goal_input, plain.model.plate.goal_input, paper.model.plate.goal_input) == (
+        True,
+        False,
+        False,
+    )
     with pytest.raises(ValueError, match=r"config variant must be one of .* got 'papr'"):
         get_config(name, "papr")
 

@@ -49,7 +49,7 @@ def test_probe_reads_a_linear_offset_exactly_and_r2_of_the_mean_is_zero():
 
 
 def test_validation_summary_is_each_variants_mean_and_worst_difference_from_its_pair_over_its_worlds():
-    longer = "the recipe for 130 epochs"  # paired with the recipe, not with round 2
+    longer = "round 3 for 130 epochs"  # paired with round 3, not with round 2
     rows = [
         {"world": "a", "variant": "round 2", "val_sr": 0.50},
         {"world": "a", "variant": "x", "val_sr": 0.54},
@@ -57,14 +57,18 @@ def test_validation_summary_is_each_variants_mean_and_worst_difference_from_its_
         {"world": "b", "variant": "x", "val_sr": 0.28},
         {"world": "b", "variant": "y", "val_sr": 0.31},
         {"world": "c", "variant": "y", "val_sr": 0.90},  # no round 2 row on c: not compared
-        {"world": "c", "variant": recipe.RECIPE, "val_sr": 0.40},
+        {"world": "c", "variant": recipe.ROUND_3_NAME, "val_sr": 0.40},
         {"world": "c", "variant": longer, "val_sr": 0.43},
-        {"world": "a", "variant": longer, "val_sr": 0.99},  # no recipe row on a: not compared
+        {"world": "a", "variant": longer, "val_sr": 0.99},  # no round 3 row on a: not compared
     ]
-    x, y, longer_row = recipe.validation_summary(rows)  # the recipe has no round 2 row on c: not compared
+    x, y, longer_row = recipe.validation_summary(rows)  # round 3 has no round 2 row on c: not compared
     assert (x["variant"], x["worlds"], y["variant"], y["worlds"]) == ("x", ["a", "b"], "y", ["b"])
     np.testing.assert_allclose([x["mean"], x["worst"], y["mean"], y["worst"]], [0.01, -0.02, 0.01, 0.01])
-    assert (longer_row["variant"], longer_row["paired_with"], longer_row["worlds"]) == (longer, recipe.RECIPE, ["c"])
+    assert (longer_row["variant"], longer_row["paired_with"], longer_row["worlds"]) == (
+        longer,
+        recipe.ROUND_3_NAME,
+        ["c"],
+    )
     np.testing.assert_allclose([longer_row["mean"], longer_row["worst"]], [0.03, 0.03])
 
 
@@ -90,19 +94,19 @@ def test_paired_differences_are_each_splits_sr_minus_the_baselines_on_its_own_wi
     assert val_low < -0.5 < val_high < 0 < test_low < 0.5 < test_high
 
 
-def test_a_change_to_the_recipe_is_paired_with_the_recipe_and_a_pair_not_run_is_not_computed():
+def test_a_change_to_round_3_is_paired_with_round_3_and_a_pair_not_run_is_not_computed():
     split = lambda n: SimpleNamespace(actions=np.zeros((n, 3), np.int32), video=np.arange(n))  # noqa: E731
     data = SimpleNamespace(val=split(4), test=split(4))
     right, wrong = np.zeros((2, 3), np.int32), np.ones((2, 3), np.int32)
-    longer = "the recipe for 130 epochs"
+    longer, round_3 = "round 3 for 130 epochs", recipe.ROUND_3_NAME
     runs = {
-        recipe.RECIPE: {"plans": {"val": np.concatenate([right, right]), "test": np.concatenate([wrong, wrong])},
+        round_3: {"plans": {"val": np.concatenate([right, right]), "test": np.concatenate([wrong, wrong])},
                         "data": data, "seed": 0},
         longer: {"plans": {"val": np.concatenate([right, wrong]), "test": np.concatenate([right, wrong])}},
     }  # fmt: skip
-    rows = {recipe.RECIPE: {"val_sr_minus_baseline": 0.1}, longer: {}}  # the recipe's pair (round 2) did not run
+    rows = {round_3: {"val_sr_minus_baseline": 0.1}, longer: {}}  # round 3's pair (round 2) did not run
     recipe.paired_differences(rows, runs)
-    assert rows[recipe.RECIPE] == {"val_sr_minus_baseline": 0.1}
+    assert rows[round_3] == {"val_sr_minus_baseline": 0.1}
     np.testing.assert_allclose(
         [rows[longer]["val_sr_minus_baseline"], rows[longer]["test_sr_minus_baseline"]], [-0.5, 0.5]
     )
@@ -122,9 +126,12 @@ def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name
                     node = node[part]
                 assert node == value, (world, variant, key)
     row = lambda variant: recipe.row_config("synthetic_t3", variant, root="").to_dict()  # noqa: E731
-    baseline, default = row(recipe.BASELINE), row("the recipe: round 2 with action dropout 0.25")
+    round_2, round_3, default = row(recipe.BASELINE), row(recipe.ROUND_3_NAME), row(recipe.RECIPE)
     assert default == synthetic_config(3).to_dict()  # the configs' default, as it is
-    assert baseline["train"].pop("action_dropout") == 0.0 and default["train"].pop("action_dropout") == 0.25
-    assert baseline == default  # round 2 is the recipe without action dropout, and nothing else
+    assert round_3["model"]["plate"].pop("goal_input") is False and default["model"]["plate"].pop("goal_input")
+    assert round_3 == default  # round 3 is the recipe without the goal state in every token, and nothing else
+    assert round_2["model"]["plate"].pop("goal_input") is False
+    assert round_2["train"].pop("action_dropout") == 0.0 and round_3["train"].pop("action_dropout") == 0.25
+    assert round_2 == round_3  # round 2 is round 3 without action dropout
     ur5 = recipe.row_config("ur5_t3", "with the recipe's optimiser", root="")
     assert (ur5.train.optimizer, ur5.train.schedule, ur5.model.encoder.kind) == ("adamw", "cosine", "conv")

@@ -18,7 +18,7 @@ from plate_jax import steps, training
 from plate_jax.data import load_datasets
 from plate_jax.data.pipeline import batches, device_split
 from plate_jax.models import make_model
-from plate_jax.workdir import record_config, recorded_config
+from plate_jax.workdir import check_model, record_config, recorded_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -94,6 +94,17 @@ def test_stop_and_resume_equals_a_tiny_run(tiny_run, cache_dir, tmp_path):
 def test_a_different_config_is_refused_on_an_existing_workdir(tiny_run, cache_dir):
     with pytest.raises(ValueError, match=r"holds a run with a different config: config.model.plate.num_layers=3 but"):
         training.train_and_evaluate(tiny_config(cache_dir, **{"model.plate.num_layers": 3}), tiny_run[0])
+
+
+def test_evaluation_checks_only_the_fields_of_the_checkpoints_model(cache_dir, tmp_path):
+    ddn = lambda **overrides: tiny_config(cache_dir, **{"model.kind": "ddn", **overrides})  # noqa: E731
+    record_config(ddn(), tmp_path)
+    check_model(ddn(**{"model.plate.goal_input": True, "train.action_dropout": 0.5}), tmp_path)  # DDN has no tokens
+    for field, value in [("model.ddn.hidden", 8), ("model.encoder.state_dim", 7), ("data.horizon", 4)]:
+        with pytest.raises(ValueError, match=rf"does not match the checkpoint's model: config.{field}={value} but"):
+            check_model(ddn(**{field: value}), tmp_path)
+    with pytest.raises(ValueError, match=r"config.model.kind='plate' but"):
+        check_model(tiny_config(cache_dir), tmp_path)
 
 
 def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(cache_dir, tmp_path, monkeypatch):
