@@ -1,6 +1,6 @@
 """PlaTe on CrossTask, T = 4: the paper's transformer (8 layers, 8 heads) with the recipe (plate_jax.config.recipe:
-encoder hidden 256, state 128, action dropout 0.25, ...), 40 epochs; `:paper` is the paper's model and training
-(L_s = 32; Table I: Adam 1e-4, 200 epochs).
+encoder hidden 256, state 128, action dropout 0.25, the goal state in every token, ...), 40 epochs; `:paper` is the
+paper's model and training (L_s = 32; Table I: Adam 1e-4, 200 epochs).
 
     python train.py --config configs/crosstask_t4.py --workdir workdirs/crosstask_t4 --config.data.root=DATA_ROOT
     python evaluate.py --config configs/crosstask_t4.py --workdir workdirs/crosstask_t4 --config.data.root=DATA_ROOT
