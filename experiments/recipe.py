@@ -4,9 +4,8 @@ round 3's for round 4's candidates, PAIRED_WITH) of round 2 (round 3 without act
 action dropout 0.25), of the recipe (`configs/<world>.py`, the default: round 3 with the goal state in every token)
 and of the variants around them (VARIANTS: each lever of round 2 left out or changed, other rates of action dropout,
 round 1's recipe with the paper's encoder, round 1's candidate with temporal jitter and without each of its levers,
-round 4's candidates, changes to round 3), of the settings
-before it (`configs/<world>.py:plain`: Adam at 1e-3, constant, for as many epochs, every lever off), and of the
-paper's settings (`configs/<world>.py:paper`).
+round 4's candidates, changes to round 3), of the settings before it (`configs/<world>.py:plain`: Adam at 1e-3,
+constant, for as many epochs, every lever off), and of the paper's settings (`configs/<world>.py:paper`).
 
     python -m experiments.recipe [--worlds synthetic_t3 real_annotations_t3 ...] [--workdir workdirs/recipe]
                                  [--variants "round 2" paper ...] [--root DATA_ROOT]
@@ -65,7 +64,7 @@ WORLDS = {  # name: (config file, overrides)
 BASELINE = "round 2"  # every row's validation and test SR are paired with this row's, unless PAIRED_WITH says
 ROUND_3_NAME = "round 3: round 2 with action dropout 0.25"
 RECIPE = "the recipe: round 3 with the goal state in every token"
-ROUND_3 = {"train.action_dropout": 0.25, "model.plate.goal_input": False}
+ROUND_3 = {"train.action_dropout": 0.25, "model.plate.goal_input": False}  # both set: the UR5 configs have neither
 ROUND_2 = {**ROUND_3, "train.action_dropout": 0.0}
 ROUND_1 = {**ROUND_2, "model.encoder.hidden": 64, "model.encoder.state_dim": 32, "loss.state_weight": 1.0,
            "train.feature_noise": 0.0}  # fmt: skip

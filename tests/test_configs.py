@@ -34,11 +34,8 @@ def test_variants_of_the_feature_world_configs(name):
     assert (plain.model.encoder.whiten, plain.data.jitter, plain.train.num_epochs) == (0, 0, recipe.train.num_epochs)
     assert recipe.data.horizon == paper.data.horizon == int(name[-1])
     assert (recipe.train.action_dropout, plain.train.action_dropout, paper.train.action_dropout) == (0.25, 0.0, 0.0)
-    assert (recipe.model.plate.goal_input, plain.model.plate.goal_input, paper.model.plate.goal_input) == (
-        True,
-        False,
-        False,
-    )
+    goal_input = lambda c: c.model.plate.goal_input  # noqa: E731
+    assert (goal_input(recipe), goal_input(plain), goal_input(paper)) == (True, False, False)
     with pytest.raises(ValueError, match=r"config variant must be one of .* got 'papr'"):
         get_config(name, "papr")
 

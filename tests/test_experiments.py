@@ -64,11 +64,8 @@ def test_validation_summary_is_each_variants_mean_and_worst_difference_from_its_
     x, y, longer_row = recipe.validation_summary(rows)  # round 3 has no round 2 row on c: not compared
     assert (x["variant"], x["worlds"], y["variant"], y["worlds"]) == ("x", ["a", "b"], "y", ["b"])
     np.testing.assert_allclose([x["mean"], x["worst"], y["mean"], y["worst"]], [0.01, -0.02, 0.01, 0.01])
-    assert (longer_row["variant"], longer_row["paired_with"], longer_row["worlds"]) == (
-        longer,
-        recipe.ROUND_3_NAME,
-        ["c"],
-    )
+    assert (longer_row["variant"], longer_row["worlds"]) == (longer, ["c"])
+    assert longer_row["paired_with"] == recipe.ROUND_3_NAME
     np.testing.assert_allclose([longer_row["mean"], longer_row["worst"]], [0.03, 0.03])
 
 
@@ -101,7 +98,7 @@ def test_a_change_to_round_3_is_paired_with_round_3_and_a_pair_not_run_is_not_co
     longer, round_3 = "round 3 for 130 epochs", recipe.ROUND_3_NAME
     runs = {
         round_3: {"plans": {"val": np.concatenate([right, right]), "test": np.concatenate([wrong, wrong])},
-                        "data": data, "seed": 0},
+                  "data": data, "seed": 0},
         longer: {"plans": {"val": np.concatenate([right, wrong]), "test": np.concatenate([right, wrong])}},
     }  # fmt: skip
     rows = {round_3: {"val_sr_minus_baseline": 0.1}, longer: {}}  # round 3's pair (round 2) did not run
