@@ -11,18 +11,30 @@ RESULTS = Path(__file__).parent / "results"
 
 
 def main_over_runs(doc: str, name: str, row: Callable[[Path], dict], markdown: Callable[[dict], str]) -> None:
-    """The command line of a per-run experiment: --runs WORLD=WORKDIR ...; row(workdir) for each, kept in
-    RESULTS/NAME.json beside the rows of worlds not given this time, and markdown(rows) in RESULTS/NAME.md."""
-    parser = argparse.ArgumentParser(description=doc.split("\n\n")[0])
-    parser.add_argument("--runs", nargs="+", required=True, help="WORLD=WORKDIR, each evaluated by evaluate.py")
-    args = parser.parse_args()
-    path = RESULTS / f"{name}.json"
+    """The command line of a per-run experiment (parse_runs; the runs evaluated by evaluate.py): row(workdir) for
+    each, kept in OUT/NAME.json beside the rows of runs not given this time, and markdown(rows) in OUT/NAME.md."""
+    runs, out = parse_runs(doc)
+    path = out / f"{name}.json"
     rows = json.loads(path.read_text()) if path.exists() else {}
-    for spec in args.runs:
-        world, _, workdir = spec.partition("=")
-        if not workdir:
-            parser.error(f"--runs takes WORLD=WORKDIR, got {spec!r}")
-        rows[world] = row(Path(workdir))
+    for world, workdir in runs.items():
+        rows[world] = row(workdir)
     path.write_text(json.dumps(rows, indent=2) + "\n")
-    (RESULTS / f"{name}.md").write_text(markdown(rows))
+    (out / f"{name}.md").write_text(markdown(rows))
     print(markdown(rows))
+
+
+def parse_runs(doc: str, argv: list[str] | None = None) -> tuple[dict[str, Path], Path]:
+    """An experiment's command line, --runs NAME=WORKDIR ... [--out RESULTS]: {name: workdir} in order (a name may
+    hold "="; a spec without one is refused) and the folder the results go to."""
+    parser = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    parser.add_argument("--runs", nargs="+", required=True, metavar="NAME=WORKDIR")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    runs = {}
+    for spec in args.runs:
+        name, _, workdir = spec.rpartition("=")
+        if not name or not workdir:
+            parser.error(f"--runs takes NAME=WORKDIR, got {spec!r}")
+        runs[name] = Path(workdir)
+    args.out.mkdir(parents=True, exist_ok=True)
+    return runs, args.out

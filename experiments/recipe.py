@@ -12,14 +12,15 @@ constant, for as many epochs, every lever off), and of the paper's settings (`co
 
 Worlds are configs/<name>.py, plus generated variants for choosing the recipe on validation across worlds (never on
 test): synthetic_t3/seed1 (another world seed), synthetic_t3/noisy (features.noise 4.5), synthetic_t3/gap (appearance
-gap 5), synthetic_t3/tasks18 (18 tasks). On ur5_t3 and ur5_t4 (configs/ur5_t*.py, which have no recipe) the "round
-2" row is the configured run, "with the recipe's optimiser" adds the feature recipe's AdamW, cosine schedule and label
-smoothing, "trained for 80 epochs" doubles the configured 40, and test SR is over the offline windows of the 50
-evaluation episodes (closed loop: evaluate.py, Table II). Each row, and the row it is paired with, trains into
-WORKDIR/<world>/<variant> (a finished run is reused, an unfinished one resumes), with one seed. Writes
-experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run this time (and a row's
-difference to a pair not run this time); the .md ends with each variant's validation SR minus its pair's over the
-worlds where both ran (the mean and the worst world: a lever's value is chosen across worlds).
+gap 5), synthetic_t3/tasks18 (18 tasks). On ur5_t3 and ur5_t4 (configs/ur5_t*.py, which have no recipe) the "round 2"
+row is the configured run, "with the recipe's optimiser" adds the feature recipe's AdamW, cosine schedule and label
+smoothing, "trained for 80 epochs" doubles the configured 40, "round 2 with the goal state in every token" adds round
+4's lever, and test SR is over the offline windows of the 50 evaluation episodes (closed loop: evaluate.py, Table II).
+Each row, and the row it is paired with, trains into WORKDIR/<world>/<variant> (a finished run is reused, an
+unfinished one resumes), with one seed. Writes experiments/results/recipe.{json,md}, keeping the rows of worlds and
+variants not run this time (and a row's difference to a pair not run this time); the .md ends with each variant's
+validation SR minus its pair's over the worlds where both ran (the mean and the worst world: a lever's value is chosen
+across worlds).
 """
 
 from __future__ import annotations
@@ -94,6 +95,7 @@ VARIANTS = {  # name: (config variant, overrides)
     **{f"round 1 + temporal jitter without {name}": ("", {**ROUND_1, **JITTER, **off}) for name, off in LEVERS.items()},
     "with the recipe's optimiser": ("", OPTIMISER),
     "trained for 80 epochs": ("", {"train.num_epochs": 80}),  # UR5 picks its last checkpoint at 40
+    "round 2 with the goal state in every token": ("", {**ROUND_2, "model.plate.goal_input": True}),  # round 4, UR5
     "before the recipe": ("plain", {}),
     "paper": ("paper", {}),
     "round 3 for 130 epochs": ("", {**ROUND_3, "train.num_epochs": 130}),  # at T = 4, as many steps as 100 at T = 3

@@ -18,7 +18,6 @@ experiments/results/ur5_states.{json,md}, keeping the rows of runs not given thi
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments import parse_runs
 from plate_jax import planning
 from plate_jax.data import load_datasets, ur5
 from plate_jax.evaluation import restore, trained
@@ -33,7 +33,6 @@ from plate_jax.models import make_model
 from plate_jax.readouts import ridge_fits
 from plate_jax.workdir import recorded_config
 
-RESULTS = Path(__file__).parent / "results"
 PROBE_ALPHA = 1e-4  # the probe's ridge penalty, per window (the states are standardised)
 BATCH = 128
 
@@ -148,22 +147,15 @@ def markdown(rows: dict) -> str:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--runs", nargs="+", required=True, metavar="NAME=WORKDIR")
-    parser.add_argument("--out", type=Path, default=RESULTS)
-    args = parser.parse_args(argv)
-    path = args.out / "ur5_states.json"
+    runs, out = parse_runs(__doc__, argv)
+    path = out / "ur5_states.json"
     rows = json.loads(path.read_text()) if path.exists() else {}
     data_cache = {}
-    for spec in args.runs:
-        name, sep, workdir = spec.rpartition("=")
-        if not sep:
-            parser.error(f"--runs: NAME=WORKDIR, got {spec!r}")
-        rows[name] = measure(Path(workdir), data_cache)
+    for name, workdir in runs.items():
+        rows[name] = measure(workdir, data_cache)
         print(name, json.dumps(rows[name]))
-    args.out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(rows, indent=2) + "\n")
-    (args.out / "ur5_states.md").write_text(markdown(rows))
+    (out / "ur5_states.md").write_text(markdown(rows))
     print(markdown(rows))
 
 

@@ -113,7 +113,8 @@ def test_evaluate_writes_table_ii_for_a_tiny_trained_run(tmp_path):
     for row in rows.values():
         for key in ("training", "held_out"):
             low, high = row[f"{key}_interval"]
-            assert low <= row[key] <= high
+            assert low <= row[key] <= high and len(row[f"{key}_episodes"]) == SETUP.num_test_episodes
+            assert np.mean(row[f"{key}_episodes"]) == pytest.approx(row[key])  # the episodes' outcomes, kept
     assert "| Expert (true state) | 3 | 100.00 [100.00, 100.00] |" in (tmp_path / "run" / "results.md").read_text()
     assert (tmp_path / "run" / "figures" / "episodes.png").exists()
     assert_matches_golden(results, "tiny_table_ii")  # every row and interval, as recorded (tests/golden)

@@ -1,6 +1,8 @@
 """The experiments' own computations: the UR5 state probe's open-loop passes and its linear probe, the recipe's
-validation summary, its paired differences and its rows' configs."""
+validation summary, its paired differences and its rows' configs, and the UR5 runs' closed-loop pairing."""
 
+import json
+from pathlib import Path
 from types import SimpleNamespace
 
 import jax
@@ -8,8 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import recipe, ur5_states
-from plate_jax.config import synthetic_config
+from experiments import parse_runs, recipe, ur5_closed_loop, ur5_states
+from plate_jax.config import synthetic_config, ur5_config
 from plate_jax.models import PlanningTransformer
 from plate_jax.models.plate import init_cache
 
@@ -130,5 +132,47 @@ def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name
     assert round_2["model"]["plate"].pop("goal_input") is False
     assert round_2["train"].pop("action_dropout") == 0.0 and round_3["train"].pop("action_dropout") == 0.25
     assert round_2 == round_3  # round 2 is round 3 without action dropout
+    ur5_round_2, ur5_goal = (
+        recipe.row_config("ur5_t3", variant, root="").to_dict()
+        for variant in (recipe.BASELINE, "round 2 with the goal state in every token")
+    )
+    assert ur5_round_2 == ur5_config(3).to_dict()  # on UR5, round 2 is the configured run
+    assert ur5_goal["model"]["plate"].pop("goal_input") and not ur5_round_2["model"]["plate"].pop("goal_input")
+    assert ur5_goal == ur5_round_2  # round 4's lever, and nothing else
     ur5 = recipe.row_config("ur5_t3", "with the recipe's optimiser", root="")
     assert (ur5.train.optimizer, ur5.train.schedule, ur5.model.encoder.kind) == ("adamw", "cosine", "conv")
+
+
+def test_ur5_closed_loop_pairs_each_plate_row_with_the_first_runs_on_the_same_episodes(tmp_path):
+    def table_ii(greedy, beam, seed=0):
+        def row(method, success):
+            cells = {}
+            for a in ur5_closed_loop.APPEARANCES:
+                cells.update({a: float(np.mean(success)), f"{a}_interval": (0.0, 1.0), f"{a}_episodes": success})
+            return {"method": method, **cells}
+
+        methods = [row("PlaTe, greedy", greedy), row("PlaTe, beam 2", beam), row("Random", [0.0] * 4)]
+        return {"horizon": 3, "episodes": 4, "seed": seed, "methods": methods}
+
+    first, second = table_ii([1, 0, 0, 0], [1, 1, 0, 0]), table_ii([1, 1, 1, 0], [1, 1, 0, 0])
+    rows = ur5_closed_loop.compare({"a": first, "b": second})
+    assert [(r["run"], r["method"]) for r in rows] == [
+        ("a", "PlaTe, greedy"), ("a", "PlaTe, beam 2"), ("b", "PlaTe, greedy"), ("b", "PlaTe, beam 2")
+    ]  # fmt: skip
+    assert "training_minus_first" not in rows[0] and rows[2]["training"] == 0.75
+    low, high = rows[2]["held_out_minus_first_interval"]
+    assert rows[2]["held_out_minus_first"] == 0.5 and 0.0 <= low <= 0.5 <= high <= 1.0  # episodes 2 and 3 turn right
+    assert rows[3]["training_minus_first"] == 0.0 and rows[3]["training_minus_first_interval"] == (0.0, 0.0)
+    with pytest.raises(ValueError, match="does not share 'a'"):
+        ur5_closed_loop.compare({"a": table_ii([1] * 4, [1] * 4), "c": table_ii([1] * 4, [1] * 4, seed=1)})
+    (tmp_path / "results.json").write_text(json.dumps({"methods": [{"method": "PlaTe, greedy", "training": 0.5}]}))
+    with pytest.raises(ValueError, match=f"{tmp_path / 'results.json'}: not a Table II with per-episode"):
+        ur5_closed_loop.load(tmp_path)
+
+
+def test_runs_on_the_command_line_keep_their_order_and_a_name_may_hold_an_equals_sign(tmp_path, capsys):
+    runs, out = parse_runs("doc", ["--runs", "b=w/b", "weight=1, 15 epochs=w/x", "--out", str(tmp_path / "results")])
+    assert list(runs.items()) == [("b", Path("w/b")), ("weight=1, 15 epochs", Path("w/x"))] and out.is_dir()
+    with pytest.raises(SystemExit):
+        parse_runs("doc", ["--runs", "workdirs/run"])
+    assert "--runs takes NAME=WORKDIR, got 'workdirs/run'" in capsys.readouterr().err

@@ -73,6 +73,7 @@ def run(
         for name, seeds in outcomes.items():
             success = np.mean([np.asarray(outcome[2], np.float64) for outcome in seeds], 0)
             rows[name][appearance_set] = float(success.mean())
+            rows[name][f"{appearance_set}_episodes"] = success.tolist()  # for differences paired across runs
             resampled = np.array([success[i].mean() for i in indices])
             rows[name][f"{appearance_set}_interval"] = metrics.interval(resampled, e.level)
         shown[appearance_set] = (episodes, appearances, outcomes[f"PlaTe, beam {k}"][0][1])

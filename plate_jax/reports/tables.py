@@ -43,12 +43,13 @@ def table_ii(results: dict) -> str:
         "| --- | --- | --- | --- |",
     ]
     for row in results["methods"]:
-        cells = [_cell(row, key) for key in ("training", "held_out")]
+        cells = [interval_cell(row, key) for key in ("training", "held_out")]
         lines.append(f"| {row['method']} | {results['horizon']} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines) + "\n"
 
 
-def _cell(row: dict, key: str, signed: bool = False) -> str:
+def interval_cell(row: dict, key: str, signed: bool = False) -> str:
+    """row[key] and its interval in percent, "12.34 [10.00, 14.56]" (signed: "+1.23 [...]")."""
     low, high = row[f"{key}_interval"]
     fmt = "{:+.2f}" if signed else "{:.2f}"
     return f"{fmt.format(100 * row[key])} [{fmt.format(100 * low)}, {fmt.format(100 * high)}]"
@@ -77,11 +78,12 @@ def table_i(results: dict) -> str:
         "| --- | --- | " + " | ".join("---" for _ in head) + " |",
     ]
     for row in results["methods"]:
-        lines.append(f"| {row['method']} | {t} | " + " | ".join(_cell(row, key) for key in metrics.METRICS) + " |")
+        cells = " | ".join(interval_cell(row, key) for key in metrics.METRICS)
+        lines.append(f"| {row['method']} | {t} | {cells} |")
     lines += ["", "Paired differences (percentage points):", "", "| method | minus | " + " | ".join(head) + " |",
               "| --- | --- | " + " | ".join("---" for _ in head) + " |"]  # fmt: skip
     for row in results["comparisons"]:
-        cells = " | ".join(_cell(row, key, signed=True) for key in metrics.METRICS)
+        cells = " | ".join(interval_cell(row, key, signed=True) for key in metrics.METRICS)
         lines.append(f"| {row['method']} | {row['baseline']} | {cells} |")
     if "readouts" in results:
         ridge, mlp = results["readouts"]["ridge"], results["readouts"]["mlp"]

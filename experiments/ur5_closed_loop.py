@@ -1,0 +1,89 @@
+"""UR5 runs side by side in closed loop, paired: for each run's Table II (WORKDIR/results.json, which evaluate.py
+writes), every PlaTe row's success on the training and the held-out appearances, and its difference to the first
+run's same row on the same episodes (the 95% bootstrap interval over episodes, drawn as Table II draws its own).
+The runs must share their episodes: the same horizon, number of episodes and seed.
+
+    python -m experiments.ur5_closed_loop --runs "NAME=WORKDIR" ...
+
+Writes experiments/results/ur5_closed_loop.{json,md}.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from experiments import parse_runs
+from plate_jax import metrics
+from plate_jax.reports.tables import interval_cell
+from plate_jax.workdir import recorded_config
+
+APPEARANCES = ("training", "held_out")
+
+
+def load(workdir: Path) -> dict:
+    """A run's Table II with the episodes' seed, or an error naming what is missing."""
+    path = workdir / "results.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no Table II; run evaluate.py on {workdir}")
+    results = json.loads(path.read_text())
+    if "episodes" not in results or not all(f"{a}_episodes" in results["methods"][0] for a in APPEARANCES):
+        raise ValueError(f"{path}: not a Table II with per-episode successes; run evaluate.py on {workdir} again")
+    return {**results, "seed": recorded_config(workdir).seed}
+
+
+def compare(runs: dict[str, dict], num_resamples: int = 1000, level: float = 0.95) -> list[dict]:
+    """One row per run and PlaTe method: success on each appearance set, and (after the first run) its difference
+    to the first run's same method, paired on the same resamples of the episodes."""
+    (first_name, first), *_ = runs.items()
+    shared = ("horizon", "episodes", "seed")
+    for name, results in runs.items():
+        if any(results[key] != first[key] for key in shared):
+            raise ValueError(f"run {name!r} does not share {first_name!r}'s episodes (horizon, episodes, seed): "
+                             f"{[results[k] for k in shared]} against {[first[k] for k in shared]}")  # fmt: skip
+    indices = metrics.resample_indices(first["episodes"], num_resamples=num_resamples, seed=first["seed"])
+    first_methods = {m["method"]: m for m in first["methods"]}
+    rows = []
+    for name, results in runs.items():
+        for method in (m for m in results["methods"] if m["method"].startswith("PlaTe")):
+            row = {"run": name, "method": method["method"]}
+            for a in APPEARANCES:
+                success = np.asarray(method[f"{a}_episodes"])
+                row[a], row[f"{a}_interval"] = method[a], method[f"{a}_interval"]
+                if name != first_name:
+                    d = success - np.asarray(first_methods[method["method"]][f"{a}_episodes"])
+                    row[f"{a}_minus_first"] = float(d.mean())
+                    row[f"{a}_minus_first_interval"] = metrics.interval(np.array([d[i].mean() for i in indices]), level)
+            rows.append(row)
+    return rows
+
+
+def markdown(rows: list[dict], first: str) -> str:
+    lines = [
+        "# UR5 runs in closed loop, paired",
+        "",
+        f"Success % [95% bootstrap interval over episodes]; minus {first!r}: the paired difference on the same "
+        "episodes, in points. `python -m experiments.ur5_closed_loop --runs NAME=WORKDIR ...`",
+        "",
+        f"| run | method | training appearances | held-out | training, minus {first} | held-out, minus {first} |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        cells = [interval_cell(r, a) for a in APPEARANCES]
+        cells += [interval_cell(r, f"{a}_minus_first", True) if r["run"] != first else "" for a in APPEARANCES]
+        lines.append(f"| {r['run']} | {r['method']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> None:
+    runs, out = parse_runs(__doc__, argv)
+    rows = compare({name: load(workdir) for name, workdir in runs.items()})
+    (out / "ur5_closed_loop.json").write_text(json.dumps(rows, indent=2) + "\n")
+    (out / "ur5_closed_loop.md").write_text(markdown(rows, next(iter(runs))))
+    print(markdown(rows, next(iter(runs))))
+
+
+if __name__ == "__main__":
+    main()
