@@ -1,7 +1,7 @@
 """UR5 runs side by side in closed loop, paired: for each run's Table II (WORKDIR/results.json, which evaluate.py
 writes), every PlaTe row's success on the training and the held-out appearances, and its difference to the first
-run's same row on the same episodes (the 95% bootstrap interval over episodes, drawn as Table II draws its own).
-The runs must share their episodes: the same horizon, number of episodes and seed.
+run's same row on the same episodes (the bootstrap interval over the resamples of the episodes that Table II draws).
+The runs must share their episodes and resamples: the same horizon, number of episodes, seed, resamples and level.
 
     python -m experiments.ur5_closed_loop --runs "NAME=WORKDIR" ...
 
@@ -31,19 +31,20 @@ def load(workdir: Path) -> dict:
     results = json.loads(path.read_text())
     if "episodes" not in results or not all(f"{a}_episodes" in results["methods"][0] for a in APPEARANCES):
         raise ValueError(f"{path}: not a Table II with per-episode successes; run evaluate.py on {workdir} again")
-    return {**results, "seed": recorded_config(workdir).seed}
+    config = recorded_config(workdir)
+    return {**results, "seed": config.seed, "num_resamples": config.eval.num_resamples}
 
 
-def compare(runs: dict[str, dict], num_resamples: int = 1000, level: float = 0.95) -> list[dict]:
+def compare(runs: dict[str, dict]) -> list[dict]:
     """One row per run and PlaTe method: success on each appearance set, and (after the first run) its difference
-    to the first run's same method, paired on the same resamples of the episodes."""
+    to the first run's same method, paired on the resamples of the episodes that Table II draws."""
     (first_name, first), *_ = runs.items()
-    shared = ("horizon", "episodes", "seed")
+    shared = ("horizon", "episodes", "seed", "num_resamples", "level")
     for name, results in runs.items():
         if any(results[key] != first[key] for key in shared):
-            raise ValueError(f"run {name!r} does not share {first_name!r}'s episodes (horizon, episodes, seed): "
+            raise ValueError(f"run {name!r} does not share {first_name!r}'s episodes and resamples {shared}: "
                              f"{[results[k] for k in shared]} against {[first[k] for k in shared]}")  # fmt: skip
-    indices = metrics.resample_indices(first["episodes"], num_resamples=num_resamples, seed=first["seed"])
+    indices = metrics.resample_indices(first["episodes"], num_resamples=first["num_resamples"], seed=first["seed"])
     first_methods = {m["method"]: m for m in first["methods"]}
     rows = []
     for name, results in runs.items():
@@ -55,7 +56,8 @@ def compare(runs: dict[str, dict], num_resamples: int = 1000, level: float = 0.9
                 if name != first_name:
                     d = success - np.asarray(first_methods[method["method"]][f"{a}_episodes"])
                     row[f"{a}_minus_first"] = float(d.mean())
-                    row[f"{a}_minus_first_interval"] = metrics.interval(np.array([d[i].mean() for i in indices]), level)
+                    resampled = np.array([d[i].mean() for i in indices])
+                    row[f"{a}_minus_first_interval"] = metrics.interval(resampled, first["level"])
             rows.append(row)
     return rows
 

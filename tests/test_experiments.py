@@ -152,7 +152,7 @@ def test_ur5_closed_loop_pairs_each_plate_row_with_the_first_runs_on_the_same_ep
             return {"method": method, **cells}
 
         methods = [row("PlaTe, greedy", greedy), row("PlaTe, beam 2", beam), row("Random", [0.0] * 4)]
-        return {"horizon": 3, "episodes": 4, "seed": seed, "methods": methods}
+        return {"horizon": 3, "episodes": 4, "seed": seed, "num_resamples": 1000, "level": 0.95, "methods": methods}
 
     first, second = table_ii([1, 0, 0, 0], [1, 1, 0, 0]), table_ii([1, 1, 1, 0], [1, 1, 0, 0])
     rows = ur5_closed_loop.compare({"a": first, "b": second})
