@@ -3,13 +3,14 @@
     python -m benchmarks.plan_throughput [--beam-sizes 1 2 5 10] [--horizons 3 4 8 16 32]
                                          [--batch-sizes 1 64 1024] [--repeats 3]
 
-The paper's PlaTe (8 layers, 8 heads, width 128, 105 actions, 3200-d features) over the grid of beam sizes K,
-horizons T and batch sizes, then the official code's architecture (configs/reference_arch.py) at T = 3, batch 1 and
-64. Random parameters and observations (speed does not depend on their values). For each setting: the compile
-time, then `repeats` timed calls after one warm-up; plans/s from the median, with the spread. Model FLOPs from
-plate_jax.flops; the roofline is a 4096^2 float32 matmul timed before every setting. The scaling tables divide the time
-per plan at T = 32 by T = 4 (linear: 8) and at K = 10 by K = 1 (linear: 10). Writes
-benchmarks/results/plan_throughput.{json,md}.
+The paper's PlaTe (8 layers, 8 heads, width 128, 105 actions, 3200-d features) over the grid of beam sizes K, horizons
+T and batch sizes; the recipe's (configs/crosstask_t3.py: whitening onto 128 directions, encoder 256, state 128, the
+goal state in every token) over the same grid at T = 3 and 4; then the official code's architecture
+(configs/reference_arch.py) at T = 3, batch 1 and 64. Random parameters and observations (speed does not depend on
+their values). For each setting: the compile time, then `repeats` timed calls after one warm-up; plans/s from the
+median, with the spread. Model FLOPs from plate_jax.flops; the roofline is a 4096^2 float32 matmul timed before every
+setting. The scaling tables divide the time per plan at T = 32 by T = 4 (linear: 8) and at K = 10 by K = 1 (linear:
+10). Writes benchmarks/results/plan_throughput.{json,md}.
 """
 
 import argparse
@@ -71,6 +72,23 @@ def _ratio_table(runs, title, key, low, high, other) -> list[str]:
     return [*lines, ""]
 
 
+def _model_ratio_table(runs) -> list[str]:
+    """Time per plan of the recipe's model over the paper's, at each (T, K) (rows) and batch size (columns)."""
+    seconds = {(r["model"], r["horizon"], r["beam_size"], r["batch_size"]): r["median_seconds"] for r in runs}
+    batches = sorted({b for m, _, _, b in seconds if m == "recipe"})
+    head = "| T | K | " + " | ".join(f"batch {b}" for b in batches) + " |"
+    lines = [
+        "### Time per plan, the recipe's model over the paper's",
+        "",
+        head,
+        "| --- | --- |" + " --- |" * len(batches),
+    ]
+    for t, k in sorted({(t, k) for m, t, k, _ in seconds if m == "recipe"}):
+        cells = [seconds[("recipe", t, k, b)] / seconds[("paper", t, k, b)] for b in batches]
+        lines.append(f"| {t} | {k} | " + " | ".join(f"{c:.2f}x" for c in cells) + " |")
+    return [*lines, ""]
+
+
 def to_markdown(result: dict) -> str:
     gflops = [r["gflops"] for r in result["rooflines"]]
     paper = [r for r in result["runs"] if r["model"] == "paper"]
@@ -92,6 +110,7 @@ def to_markdown(result: dict) -> str:
     lines.append("")
     lines += _ratio_table(paper, "Time per plan, T = 32 over T = 4 (linear in T: 8x)", "horizon", 4, 32, "beam_size")
     lines += _ratio_table(paper, "Time per plan, K = 10 over K = 1 (linear in K: 10x)", "beam_size", 1, 10, "horizon")
+    lines += _model_ratio_table(result["runs"])
     return "\n".join(lines)
 
 
@@ -103,10 +122,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     paper = load_config(CONFIGS / "crosstask_t3.py", "paper")
+    recipe = load_config(CONFIGS / "crosstask_t3.py")
     reference = load_config(CONFIGS / "reference_arch.py")
-    settings = [
-        ("paper", paper, 105, k, t, b) for t in args.horizons for k in args.beam_sizes for b in args.batch_sizes
-    ]
+    grid = [(k, t, b) for t in args.horizons for k in args.beam_sizes for b in args.batch_sizes]
+    settings = [("paper", paper, 105, k, t, b) for k, t, b in grid]
+    settings += [("recipe", recipe, 105, k, t, b) for k, t, b in grid if t in (3, 4)]
     settings += [("reference_arch", reference, 133, k, 3, b) for k in (1, 10) for b in (1, 64)]
     result = measured_run(measure, settings, args.repeats)
     write_results("plan_throughput", result, to_markdown(result))

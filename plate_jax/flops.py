@@ -4,15 +4,20 @@ Elementwise work (LayerNorm, softmax, GELU, Adam) is left out, as in the usual m
 benchmarks divide these counts by measured time and by a measured matmul roofline.
 
 A PlanningTransformer sample has N = T + 1 observations of dimension O (feature vectors) and T tokens; F is the
-encoder's hidden width, D the model width, Fm a block's MLP width (the package's shape legend):
-    encoder     2 O F (N + 1)  +  2 F S N         (W_o o_t for each observation, W_g o_g once; Dense(F -> S))
-    tokens      2 T (S + V) D                      (token projection of concat(state, one-hot action))
+encoder's hidden width, S the state size, D the model width, Fm a block's MLP width, V the actions (the package's
+shape legend); I = O, or K with whitening onto K principal directions; G = 1 with the goal state in every token
+(goal_input), else 0:
+    whitening   2 O K (N + 1)                      ((o_t - mean) @ basis for each observation and the goal; fixed)
+    encoder     2 I F (N + 1)  +  2 F S N         (W_o o_t for each observation, W_g o_g once; Dense(F -> S))
+    tokens      2 T ((1 + G) S + V) D              (token projection of concat(state, [goal state,] one-hot action))
     per layer   2 T (3 D D + D D + 2 D Fm)  +  4 T L D    (qkv, out, MLP; scores and weighted values over L keys)
     heads       2 T D (S + V)                      (state head, action head)
-with L = T (the teacher-forced pass scores all T keys; the causal mask does not skip any). Training adds the backward
-pass, twice the forward (input and weight gradients), except for the encoder's first layer, whose input is data (its
-layer norm's scale and offset are folded into its kernels: model.StateEncoder).
-Planning runs, per beam and step, one token through the stack with L = T cached keys, after one encoder call.
+with L = T (the teacher-forced pass scores all T keys; the causal mask does not skip any); trained on predicted
+states (state_inputs = predicted), the transformer runs T times. Training adds the backward pass, twice the forward
+(input and weight gradients), except for the encoder's first layer, whose input is data (no input gradient; its
+layer norm's scale and offset are folded into its kernels: model.StateEncoder), and the whitening, which is fixed
+(forward only). Planning runs one encoder call on (o_1, o_g) and (o_g, o_g), then per beam and step one token through
+the stack with L = T cached keys.
 """
 
 from __future__ import annotations
@@ -29,15 +34,17 @@ class Flops:
     encoder_input: int  # the first encoder layer, W_o o_t and W_g o_g
     encoder_rest: int
     transformer: int  # token projection, blocks and heads
+    whitening: int = 0  # the fixed projection onto the principal directions, before the first layer
 
     @property
     def forward(self) -> int:
-        return self.encoder_input + self.encoder_rest + self.transformer
+        return self.whitening + self.encoder_input + self.encoder_rest + self.transformer
 
     @property
     def train(self) -> int:
-        """Forward and backward: the backward pass costs twice the forward, less the input gradient of the data."""
-        return 3 * self.forward - self.encoder_input
+        """Forward and backward: the backward pass costs twice the forward, less the input gradient of the data
+        and the fixed whitening's both gradients."""
+        return 3 * self.forward - self.encoder_input - 2 * self.whitening
 
 
 def _check(model: PlanningTransformer) -> None:
@@ -49,23 +56,32 @@ def _token_flops(model: PlanningTransformer, num_keys: int) -> int:
     """One token through the token projection, every block (attending over `num_keys` keys) and both heads."""
     d, m, s, v = model.d_model, model.mlp_dim, model.state_dim, model.num_actions
     per_layer = 2 * (3 * d * d + d * d + 2 * d * m) + 4 * num_keys * d
-    return 2 * (s + v) * d + model.num_layers * per_layer + 2 * d * (s + v)
+    return 2 * ((1 + model.goal_input) * s + v) * d + model.num_layers * per_layer + 2 * d * (s + v)
+
+
+def _encoder_flops(model: PlanningTransformer, obs_dim: int, num_obs: int) -> tuple[int, int, int]:
+    """The whitening, first layer and rest of the encoder on `num_obs` observations and their one goal."""
+    k = min(model.encoder.whiten, obs_dim)
+    f, s = model.encoder.hidden, model.state_dim
+    return 2 * obs_dim * k * (num_obs + 1), 2 * (k or obs_dim) * f * (num_obs + 1), 2 * f * s * num_obs
 
 
 def sample_flops(model: PlanningTransformer, obs_dim: int, horizon: int) -> Flops:
     """FLOPs of one training sample (T = horizon actions, T + 1 observations of `obs_dim` features)."""
     _check(model)
-    f, s, n = model.encoder.hidden, model.state_dim, horizon + 1
+    whitening, encoder_input, encoder_rest = _encoder_flops(model, obs_dim, num_obs=horizon + 1)
+    passes = horizon if model.state_inputs == "predicted" else 1
     return Flops(
-        encoder_input=2 * obs_dim * f * (n + 1),
-        encoder_rest=2 * f * s * n,
-        transformer=horizon * _token_flops(model, num_keys=horizon),
+        encoder_input=encoder_input,
+        encoder_rest=encoder_rest,
+        transformer=passes * horizon * _token_flops(model, num_keys=horizon),
+        whitening=whitening,
     )
 
 
 def plan_flops(model: PlanningTransformer, obs_dim: int, horizon: int, beam_size: int) -> int:
-    """FLOPs of planning one trajectory: s_1 = f(o_1, o_g), then `horizon` steps of one token per beam."""
+    """FLOPs of planning one trajectory: s_1 = f(o_1, o_g) and s_g = f(o_g, o_g), then `horizon` steps of one token
+    per beam."""
     _check(model)
-    f, s = model.encoder.hidden, model.state_dim
-    encoder = 2 * obs_dim * f * 2 + 2 * f * s
+    encoder = sum(_encoder_flops(model, obs_dim, num_obs=2))
     return encoder + horizon * beam_size * _token_flops(model, num_keys=horizon)

@@ -1,5 +1,5 @@
-"""The analytic FLOP counts (a hand count on a small model, XLA's own count of the paper-size model), and the size of
-the official architecture's config."""
+"""The analytic FLOP counts (hand counts on small models, XLA's own count of the paper's and the recipe's models), and
+the size of the official architecture's config."""
 
 from pathlib import Path
 
@@ -21,6 +21,10 @@ SMALL = PlanningTransformer(
     num_heads=1,
     mlp_dim=8,
 )
+RECIPE_SMALL = SMALL.clone(  # the recipe's levers that change the products
+    encoder=EncoderConfig(hidden=4, state_dim=2, whiten=3), goal_input=True, state_inputs="predicted"
+)
+CONFIGS = Path(__file__).parent.parent / "configs"
 
 
 def test_hand_count_of_a_small_model():
@@ -33,9 +37,23 @@ def test_hand_count_of_a_small_model():
     flops = sample_flops(SMALL, obs_dim=5, horizon=2)
     assert (flops.encoder_input, flops.encoder_rest, flops.transformer) == (160, 48, 2 * (40 + 256 + 32 + 40))
     assert flops.train == 3 * (160 + 48 + 736) - 160
-    # planning, K = 3 beams: the encoder once (W_o o_1 + W_g o_g: 2 * 5*4, then 4*2) and 2 steps * 3 beams of one
-    # token (20 + 48 + 16 + 64 + attention over 2 cached keys 2*4*2 + 20 = 184)
-    assert plan_flops(SMALL, obs_dim=5, horizon=2, beam_size=3) == 2 * (48 + 2 * 3 * 184)
+    # planning, K = 3 beams: the encoder once on (o_1, o_g) and (o_g, o_g) (W_o o_1 + W_o o_g + W_g o_g: 3 * 5*4,
+    # then 2 * 4*2) and 2 steps * 3 beams of one token (20 + 48 + 16 + 64 + attention over 2 cached keys 2*4*2 + 20)
+    assert plan_flops(SMALL, obs_dim=5, horizon=2, beam_size=3) == 2 * (76 + 2 * 3 * 184)
+
+
+def test_hand_count_with_whitening_goal_states_and_predicted_states():
+    # O = 5 whitened onto K = 3 directions, T = 2, N = 3; multiply-adds (x 2 for FLOPs):
+    # whitening      (o - mean) @ basis on 3 observations and the goal 4 * 5*3  = 60
+    # encoder input  W_o on 3 whitened observations, W_g once 4 * 3*4            = 48
+    # encoder rest   Dense(4 -> 2) on 3 observations 3 * 4*2                    = 24
+    # per token      projection of concat(state, goal state, action) (2 + 2 + 3)*4 = 28, block 128 + attention 16,
+    #                heads 20: 192; 2 tokens, and the transformer runs T = 2 times on predicted states
+    flops = sample_flops(RECIPE_SMALL, obs_dim=5, horizon=2)
+    assert (flops.whitening, flops.encoder_input, flops.encoder_rest, flops.transformer) == (120, 96, 48, 1536)
+    assert flops.train == 3 * 1800 - 96 - 2 * 120  # the data's input gradient and the fixed whitening's none
+    # planning, K = 3: whitening 3 * 5*3, first layer 3 * 3*4, rest 2 * 4*2, then 2 steps * 3 beams * 192
+    assert plan_flops(RECIPE_SMALL, obs_dim=5, horizon=2, beam_size=3) == 2 * (45 + 36 + 16 + 2 * 3 * 192)
 
 
 @pytest.mark.parametrize("horizon", [3, 4])
@@ -50,9 +68,20 @@ def test_matches_xla_count_of_the_paper_model(horizon):
     assert ours.forward * 16 <= forward <= 1.05 * ours.forward * 16
 
 
+def test_matches_xla_count_of_the_recipe_model():
+    """The recipe's model (configs/crosstask_t3.py): whitening, the goal state in every token, predicted states."""
+    model = make_model(load_config(CONFIGS / "crosstask_t3.py"), num_actions=105)
+    assert (model.encoder.whiten, model.goal_input, model.state_inputs) == (128, True, "predicted")
+    obs, actions = jnp.zeros((16, 4, 3200)), jnp.zeros((16, 3), jnp.int32)
+    params = model.init(jax.random.key(0), obs, actions)
+    forward = jax.jit(model.apply).lower(params, obs, actions).compile().cost_analysis()["flops"]
+    ours = sample_flops(model, obs_dim=3200, horizon=3)
+    assert ours.forward * 16 <= forward <= 1.05 * ours.forward * 16
+
+
 def test_reference_arch_has_the_official_models_size():
     """configs/reference_arch.py: within 1% of the official code's 101.8 M parameters (PRIOR_ART.md)."""
-    config = load_config(Path(__file__).parent.parent / "configs" / "reference_arch.py")
+    config = load_config(CONFIGS / "reference_arch.py")
     model = make_model(config, num_actions=133)
     obs, actions = jnp.zeros((1, 4, 3200)), jnp.zeros((1, 3), jnp.int32)
     params = jax.eval_shape(model.init, jax.random.key(0), obs, actions)
