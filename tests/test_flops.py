@@ -56,26 +56,25 @@ def test_hand_count_with_whitening_goal_states_and_predicted_states():
     assert plan_flops(RECIPE_SMALL, obs_dim=5, horizon=2, beam_size=3) == 2 * (45 + 36 + 16 + 2 * 3 * 192)
 
 
-@pytest.mark.parametrize("horizon", [3, 4])
-def test_matches_xla_count_of_the_paper_model(horizon):
+def model_named(name: str, horizon: int) -> PlanningTransformer:
+    """The paper's model, or the recipe's (configs/crosstask_t3.py: whitening, the goal state in every token,
+    predicted states)."""
+    if name == "paper":
+        return PlanningTransformer(num_actions=105, max_len=horizon, dropout=0.0)
+    model = make_model(load_config(CONFIGS / "crosstask_t3.py"), num_actions=105)
+    assert (model.encoder.whiten, model.goal_input, model.state_inputs) == (128, True, "predicted")
+    return model
+
+
+@pytest.mark.parametrize("name, horizon", [("paper", 3), ("paper", 4), ("recipe", 3)])
+def test_matches_xla_count(name, horizon):
     """XLA counts every operation of the compiled program; the products dominate, so the two agree within 5%."""
-    model = PlanningTransformer(num_actions=105, max_len=horizon, dropout=0.0)
+    model = model_named(name, horizon)
     obs = jnp.zeros((16, horizon + 1, 3200))
     actions = jnp.zeros((16, horizon), jnp.int32)
     params = model.init(jax.random.key(0), obs, actions)
     forward = jax.jit(model.apply).lower(params, obs, actions).compile().cost_analysis()["flops"]
     ours = sample_flops(model, obs_dim=3200, horizon=horizon)
-    assert ours.forward * 16 <= forward <= 1.05 * ours.forward * 16
-
-
-def test_matches_xla_count_of_the_recipe_model():
-    """The recipe's model (configs/crosstask_t3.py): whitening, the goal state in every token, predicted states."""
-    model = make_model(load_config(CONFIGS / "crosstask_t3.py"), num_actions=105)
-    assert (model.encoder.whiten, model.goal_input, model.state_inputs) == (128, True, "predicted")
-    obs, actions = jnp.zeros((16, 4, 3200)), jnp.zeros((16, 3), jnp.int32)
-    params = model.init(jax.random.key(0), obs, actions)
-    forward = jax.jit(model.apply).lower(params, obs, actions).compile().cost_analysis()["flops"]
-    ours = sample_flops(model, obs_dim=3200, horizon=3)
     assert ours.forward * 16 <= forward <= 1.05 * ours.forward * 16
 
 
