@@ -15,12 +15,14 @@ test): synthetic_t3/seed1 (another world seed), synthetic_t3/noisy (features.noi
 gap 5), synthetic_t3/tasks18 (18 tasks). On ur5_t3 and ur5_t4 (configs/ur5_t*.py, which have no recipe) the "round 2"
 row is the configured run, "with the recipe's optimiser" adds the feature recipe's AdamW, cosine schedule and label
 smoothing, "trained for 80 epochs" doubles the configured 40, "round 2 with the goal state in every token" adds round
-4's lever, "round 2 with encoder hidden 256 and state 128" gives the image encoder the feature recipe's sizes, and
-test SR is over the offline windows of the 50 evaluation episodes (closed loop: evaluate.py, Table II). Each row, and
-the row it is paired with, trains into WORKDIR/<world>/<variant> (a finished run is reused, an unfinished one
-resumes), with one seed. Writes experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run
-this time (and a row's difference to a pair not run this time); the .md ends with each variant's validation SR minus
-its pair's over the worlds where both ran (the mean and the worst world: a lever's value is chosen across worlds).
+4's lever, "round 2 with encoder hidden 256 and state 128" gives the image encoder the feature recipe's sizes, "round
+2 with 32 keypoints" reads the image encoder's last feature map out as 32 spatial-softmax keypoints, "round 2 with
+shifts of up to 12 pixels" doubles the augmentation's shift, and test SR is over the offline windows of the 50
+evaluation episodes (closed loop: evaluate.py, Table II). Each row, and the row it is paired with, trains into
+WORKDIR/<world>/<variant> (a finished run is reused, an unfinished one resumes), with one seed. Writes
+experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run this time (and a row's
+difference to a pair not run this time); the .md ends with each variant's validation SR minus its pair's over the
+worlds where both ran (the mean and the worst world: a lever's value is chosen across worlds).
 """
 
 from __future__ import annotations
@@ -98,6 +100,8 @@ VARIANTS = {  # name: (config variant, overrides)
     "trained for 80 epochs": ("", {"train.num_epochs": 80}),  # UR5 picks its last checkpoint at 40
     "round 2 with the goal state in every token": ("", {**ROUND_2, "model.plate.goal_input": True}),  # round 4, UR5
     "round 2 with encoder hidden 256 and state 128": ("", {**ROUND_2, **WIDE_ENCODER}),  # UR5
+    "round 2 with 32 keypoints": ("", {**ROUND_2, "model.encoder.keypoints": 32}),  # UR5
+    "round 2 with shifts of up to 12 pixels": ("", {**ROUND_2, "train.augment_shift": 12}),  # UR5
     "before the recipe": ("plain", {}),
     "paper": ("paper", {}),
     "round 3 for 130 epochs": ("", {**ROUND_3, "train.num_epochs": 130}),  # at T = 4, as many steps as 100 at T = 3

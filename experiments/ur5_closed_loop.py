@@ -5,7 +5,8 @@ The runs must share their episodes and resamples: the same horizon, number of ep
 
     python -m experiments.ur5_closed_loop --runs "NAME=WORKDIR" ...
 
-Writes experiments/results/ur5_closed_loop.{json,md}.
+Writes experiments/results/ur5_closed_loop.{json,md}, keeping the rows of runs not given this time that were paired
+with the same first run.
 """
 
 from __future__ import annotations
@@ -62,6 +63,14 @@ def compare(runs: dict[str, dict]) -> list[dict]:
     return rows
 
 
+def merged(earlier: list[dict], rows: list[dict]) -> list[dict]:
+    """This call's rows, its first run's leading, with an earlier file's rows of the runs not given this time, kept
+    where that file was paired with the same first run (its rows lead it too)."""
+    first, given = rows[0]["run"], {r["run"] for r in rows}
+    kept = [r for r in earlier if r["run"] not in given] if earlier and earlier[0]["run"] == first else []
+    return [r for r in rows if r["run"] == first] + kept + [r for r in rows if r["run"] != first]
+
+
 def markdown(rows: list[dict], first: str) -> str:
     lines = [
         "# UR5 runs in closed loop, paired",
@@ -81,10 +90,12 @@ def markdown(rows: list[dict], first: str) -> str:
 
 def main(argv=None) -> None:
     runs, out = parse_runs(__doc__, argv)
-    rows = compare({name: load(workdir) for name, workdir in runs.items()})
-    (out / "ur5_closed_loop.json").write_text(json.dumps(rows, indent=2) + "\n")
-    (out / "ur5_closed_loop.md").write_text(markdown(rows, next(iter(runs))))
-    print(markdown(rows, next(iter(runs))))
+    first, path = next(iter(runs)), out / "ur5_closed_loop.json"
+    earlier = json.loads(path.read_text()) if path.exists() else []
+    rows = merged(earlier, compare({name: load(workdir) for name, workdir in runs.items()}))
+    path.write_text(json.dumps(rows, indent=2) + "\n")
+    (out / "ur5_closed_loop.md").write_text(markdown(rows, first))
+    print(markdown(rows, first))
 
 
 if __name__ == "__main__":

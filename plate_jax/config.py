@@ -43,6 +43,8 @@ def base_config() -> ml_collections.ConfigDict:
     c.model.encoder.state_dim = 32  # L_s, the latent state size
     c.model.encoder.whiten = 0  # mlp: principal directions each observation is whitened onto, at most its width (0:
     #                             a layer norm instead)
+    c.model.encoder.keypoints = 0  # conv: the last feature map read out as this many spatial-softmax keypoints (0:
+    #                                flattened)
     c.model.plate = ml_collections.ConfigDict()  # PlanningTransformer's fields (models.plate)
     c.model.plate.d_model = 128  # transformer width (the paper's 137 = 32 + 105 is not divisible by 8 heads)
     c.model.plate.num_layers = 8  # transformer blocks

@@ -170,6 +170,15 @@ def test_ur5_closed_loop_pairs_each_plate_row_with_the_first_runs_on_the_same_ep
         ur5_closed_loop.load(tmp_path)
 
 
+def test_ur5_closed_loop_keeps_earlier_runs_paired_with_the_same_first_run():
+    row = lambda run, method="PlaTe, greedy": {"run": run, "method": method}  # noqa: E731
+    earlier = [row("a"), row("old"), row("b")]
+    rows = [row("a"), row("a", "PlaTe, beam 2"), row("b", "PlaTe, beam 2")]
+    assert ur5_closed_loop.merged(earlier, rows) == [row("a"), row("a", "PlaTe, beam 2"), row("old"),
+                                                     row("b", "PlaTe, beam 2")]  # fmt: skip
+    assert ur5_closed_loop.merged([row("c"), row("old")], rows) == rows  # paired with another first run: dropped
+
+
 def test_runs_on_the_command_line_keep_their_order_and_a_name_may_hold_an_equals_sign(tmp_path, capsys):
     runs, out = parse_runs("doc", ["--runs", "b=w/b", "weight=1, 15 epochs=w/x", "--out", str(tmp_path / "results")])
     assert list(runs.items()) == [("b", Path("w/b")), ("weight=1, 15 epochs", Path("w/x"))] and out.is_dir()

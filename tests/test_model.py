@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from plate_jax.models import EncoderConfig, PlanningTransformer
-from plate_jax.models.encoders import StateEncoder, fit_whitening, make_encoder
+from plate_jax.models.encoders import StateEncoder, fit_whitening, make_encoder, spatial_softmax
 from plate_jax.models.plate import init_cache
 
 MODEL = PlanningTransformer(num_actions=7, max_len=4, d_model=32, num_layers=2, num_heads=4, mlp_dim=64, dropout=0.0)
@@ -142,16 +142,29 @@ def test_the_whitened_encoder_projects_then_scales_and_the_projection_gets_no_gr
         make_encoder(EncoderConfig(kind="conv", whiten=3))
 
 
-def test_image_encoder():
+@pytest.mark.parametrize("keypoints", [0, 5])
+def test_image_encoder(keypoints):
     model = PlanningTransformer(
-        num_actions=7, max_len=3, encoder=EncoderConfig("conv"), d_model=16, num_layers=1, num_heads=2
-    )
+        num_actions=7, max_len=3, encoder=EncoderConfig("conv", keypoints=keypoints), d_model=16, num_layers=1,
+        num_heads=2,
+    )  # fmt: skip
     images = jax.random.randint(jax.random.key(0), (2, 4, 32, 32, 3), 0, 256).astype(jnp.uint8)
     actions = jnp.zeros((2, 3), jnp.int32)
     params = model.init(jax.random.key(1), images, actions)
     states, _, logits = model.apply(params, images, actions)
     assert states.shape == (2, 4, 32) and logits.shape == (2, 3, 7)
     assert not np.allclose(states[:, 0], states[:, 1])
+    dense_inputs = params["params"]["state_encoder"]["Dense_0"]["kernel"].shape[0]
+    assert dense_inputs == (2 * keypoints if keypoints else 2 * 2 * 32)  # 5 keypoints' (x, y), or the 2x2x32 map
+
+
+def test_spatial_softmax_is_where_each_channel_fires():
+    logits = jnp.zeros((2, 4, 5, 2)).at[0, 3, 1, 0].set(50.0).at[0, 0, 4, 1].set(50.0)  # rows 0..3, columns 0..4
+    keypoints = np.asarray(spatial_softmax(logits))
+    np.testing.assert_allclose(keypoints[0], [[-0.5, 1.0], [1.0, -1.0]], atol=1e-5)  # (x, y) of the hot cells
+    np.testing.assert_allclose(keypoints[1], 0.0, atol=1e-6)  # flat logits: the frame's centre
+    with pytest.raises(ValueError, match="keypoints applies to images"):
+        make_encoder(EncoderConfig(kind="mlp", keypoints=4))
 
 
 def test_bad_model_config_is_a_clear_error():

@@ -20,6 +20,7 @@ class EncoderConfig:
     state_dim: int = 32
     whiten: int = 0  # mlp: each observation projected on the top `whiten` principal directions of the training
     #                  observations (at most its width), whitened (fit_whitening), in place of the layer norm; 0: off
+    keypoints: int = 0  # conv: the last feature map read out as this many spatial-softmax keypoints; 0: flattened
 
 
 class StateEncoder(nn.Module):
@@ -84,10 +85,16 @@ def fit_whitening(obs_RxO: np.ndarray, k: int) -> dict[str, np.ndarray]:
 
 class ImageStateEncoder(nn.Module):
     """f(o_t, o_g) for uint8 images: a small conv net over the channel-stacked pair and its difference (the
-    difference shows what must change between the two), then the same two Dense layers."""
+    difference shows what must change between the two), then the same two Dense layers.
+
+    With `keypoints` = K the last feature map reaches the Dense layers as K keypoints (spatial_softmax of a 1x1
+    conv to K channels): where in the frame each channel fires, 2 K coordinates in place of every cell's value, the
+    read-out of deep visuomotor policies (Levine et al., JMLR 2016) for tasks that turn on positions, as reaching does.
+    """
 
     hidden: int = 64
     state_dim: int = 32
+    keypoints: int = 0
     channels: tuple[int, ...] = (16, 32, 32, 32)
 
     @nn.compact
@@ -99,8 +106,20 @@ class ImageStateEncoder(nn.Module):
         x = jnp.concatenate([obs - 0.5, goal - 0.5, obs - goal], -1)
         for channels in self.channels:
             x = nn.relu(nn.Conv(channels, (3, 3), strides=(2, 2))(x))
+        if self.keypoints:
+            x = spatial_softmax(nn.Conv(self.keypoints, (1, 1))(x))
         x = nn.leaky_relu(nn.Dense(self.hidden)(x.reshape(b, n, -1)))
         return unit_scale(nn.Dense(self.state_dim)(x))
+
+
+def spatial_softmax(logits_BxYxXxK: jax.Array) -> jax.Array:
+    """Each channel's expected position [B, K, 2] (x then y, each in [-1, 1] from the first column or row to the
+    last) under the softmax of its logits over the Y X cells."""
+    b, y, x, k = logits_BxYxXxK.shape
+    p_BxYXxK = jax.nn.softmax(logits_BxYxXxK.reshape(b, y * x, k), axis=1)
+    ys_Y, xs_X = jnp.linspace(-1.0, 1.0, y), jnp.linspace(-1.0, 1.0, x)
+    grid_YXx2 = jnp.stack(jnp.meshgrid(xs_X, ys_Y), -1).reshape(y * x, 2)  # (x, y) of each cell, row-major
+    return jnp.einsum("bck,cd->bkd", p_BxYXxK, grid_YXx2)
 
 
 def make_encoder(config: EncoderConfig) -> nn.Module:
@@ -111,7 +130,9 @@ def make_encoder(config: EncoderConfig) -> nn.Module:
     if config.kind == "conv":
         if config.whiten:
             raise ValueError("config.model.encoder.whiten applies to feature vectors (kind mlp), not to images")
-        return ImageStateEncoder(config.hidden, config.state_dim)
+        return ImageStateEncoder(config.hidden, config.state_dim, config.keypoints)
+    if config.keypoints:
+        raise ValueError("config.model.encoder.keypoints applies to images (kind conv), not to feature vectors")
     return StateEncoder(config.hidden, config.state_dim, config.whiten)
 
 
