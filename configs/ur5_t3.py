@@ -1,17 +1,20 @@
 """PlaTe on the simulated UR5 reaching benchmark, T = 3: 100 rendered expert demonstrations (128x128 RGB, 7 actions),
-the image encoder with augmentation, and 50 evaluation episodes in closed loop.
+the image encoder with augmentation (shifts of up to 12 pixels, chosen on validation), and 50 evaluation episodes
+in closed loop.
 
     python train.py --config configs/ur5_t3.py --workdir workdirs/ur5_t3
     python evaluate.py --config configs/ur5_t3.py --workdir workdirs/ur5_t3
 
-The demonstrations are rendered on every load (about 40 s). Training takes 16 to 30 minutes on 2 CPU cores (the VM's
-speed varies); the evaluation trains DDN the same way, then runs every planner in closed loop (about 30 minutes).
-Expect 52% success for PlaTe (beam 10; 68% replanning after each step), 64% for DDN, 28% for the MLP read-out of
-the pixels and about 21% for a random plan, on training appearances (README, Table II).
+The demonstrations are rendered on every load (about 40 s). Training takes 16 to 35 minutes on 2 CPU cores (the VM's
+speed varies); the evaluation trains DDN the same way, then runs every planner in closed loop (about 40 minutes).
+Expect 56% success for PlaTe (beam 10; 58% greedy, 64% replanning after each step), 56% for DDN, 28% for the MLP
+read-out of the pixels and about 21% for a random plan, on training appearances (README, Table II).
 """
 
 from plate_jax.config import ur5_config
 
 
 def get_config():
-    return ur5_config(horizon=3)
+    config = ur5_config(horizon=3)
+    config.train.augment_shift = 12  # validation SR 21.2 against 18.0 at 6 (README, "The recipe's ablation")
+    return config
