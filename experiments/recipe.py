@@ -117,15 +117,21 @@ def baseline(variant: str) -> str | None:
     return None if variant == BASELINE else PAIRED_WITH.get(variant, BASELINE)
 
 
+def config_module(name: str):
+    """configs/<name>.py, loaded as a module."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "configs" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def row_config(world: str, variant: str, root: str):
     """One row's config: configs/<world's file>.py in the variant's config variant, with the world's and the variant's
     overrides, one seed and data.root = root. A ValueError names a pairing that cannot be built (the UR5 configs have
     no :plain or :paper variant)."""
     name, world_overrides = WORLDS[world]
     config_variant, overrides = VARIANTS[variant]
-    spec = importlib.util.spec_from_file_location(name, ROOT / "configs" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = config_module(name)
     if config_variant and not inspect.signature(module.get_config).parameters:
         raise ValueError(f"variant {variant!r} needs configs/{name}.py:{config_variant}; that config has no variants")
     config = module.get_config(config_variant) if config_variant else module.get_config()

@@ -1,7 +1,6 @@
 """The experiments' own computations: the UR5 state probe's open-loop passes and its linear probe, the recipe's
 validation summary, its paired differences and its rows' configs, and the UR5 runs' closed-loop pairing."""
 
-import importlib.util
 import json
 from pathlib import Path
 from types import SimpleNamespace
@@ -138,9 +137,7 @@ def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name
         for variant in (recipe.BASELINE, "round 2 with the goal state in every token")
     )
     assert ur5_round_2 == ur5_config(3).to_dict()  # on UR5, round 2 is ur5_config as it is
-    spec = importlib.util.spec_from_file_location("ur5_t3", recipe.ROOT / "configs" / "ur5_t3.py")
-    spec.loader.exec_module(module := importlib.util.module_from_spec(spec))
-    configured = module.get_config().to_dict()
+    configured = recipe.config_module("ur5_t3").get_config().to_dict()
     assert recipe.row_config("ur5_t3", "round 2 with shifts of up to 12 pixels", root="").to_dict() == configured
     assert ur5_goal["model"]["plate"].pop("goal_input") and not ur5_round_2["model"]["plate"].pop("goal_input")
     assert ur5_goal == ur5_round_2  # round 4's lever, and nothing else
