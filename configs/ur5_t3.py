@@ -1,14 +1,14 @@
 """PlaTe on the simulated UR5 reaching benchmark, T = 3: 100 rendered expert demonstrations (128x128 RGB, 7 actions),
-the image encoder with augmentation (shifts of up to 12 pixels, chosen on validation), and 50 evaluation episodes
-in closed loop.
+the image encoder with augmentation (shifts of up to 12 pixels, chosen on validation), the best checkpoint picked
+by its greedy plans' success on 100 validation episodes in closed loop, and 50 evaluation episodes in closed loop.
 
     python train.py --config configs/ur5_t3.py --workdir workdirs/ur5_t3
     python evaluate.py --config configs/ur5_t3.py --workdir workdirs/ur5_t3
 
 The demonstrations are rendered on every load (about 40 s). Training takes 16 to 35 minutes on 2 CPU cores (the VM's
 speed varies); the evaluation trains DDN the same way, then runs every planner in closed loop (about 40 minutes).
-Expect 56% success for PlaTe (beam 10; 58% greedy, 64% replanning after each step), 56% for DDN, 28% for the MLP
-read-out of the pixels and about 21% for a random plan, on training appearances (README, Table II).
+Expect 64% success for PlaTe (beam 10; 64% greedy, 72% replanning after each step), 54% for DDN (beam 10), 28% for
+the MLP read-out of the pixels and about 21% for a random plan, on training appearances (README, Table II).
 """
 
 from plate_jax.config import ur5_config
@@ -17,4 +17,5 @@ from plate_jax.config import ur5_config
 def get_config():
     config = ur5_config(horizon=3)
     config.train.augment_shift = 12  # validation SR 21.2 against 18.0 at 6 (README, "The recipe's ablation")
+    config.train.select_on = "open_loop_success"  # the best checkpoint by its greedy plans on 100 validation episodes
     return config

@@ -18,12 +18,13 @@ recipe's optimiser" adds the feature recipe's AdamW, cosine schedule and label s
 doubles the configured 40, "round 2 with the goal state in every token" adds round 4's lever, "round 2 with encoder
 hidden 256 and state 128" gives the image encoder the feature recipe's sizes, "round 2 with 32 keypoints" reads the
 image encoder's last feature map out as 32 spatial-softmax keypoints, "round 2 with shifts of up to 12 pixels" doubles
-the augmentation's shift (configs/ur5_t3.py since stop 42), and test SR is over the offline windows of the 50
-evaluation episodes (closed loop: evaluate.py, Table II). Each row, and the row it is paired with, trains into
-WORKDIR/<world>/<variant> (a finished run is reused, an unfinished one resumes), with one seed. Writes
-experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run this time (and a row's
-difference to a pair not run this time); the .md ends with each variant's validation SR minus its pair's over the
-worlds where both ran (the mean and the worst world: a lever's value is chosen across worlds).
+the augmentation's shift (configs/ur5_t3.py since stop 42, which since stop 44 also picks its best checkpoint on
+closed-loop success: README, Table II), and test SR is over the offline windows of the 50 evaluation episodes
+(closed loop: evaluate.py, Table II). Each row, and the row it is paired with, trains into WORKDIR/<world>/<variant>
+(a finished run is reused, an unfinished one resumes), with one seed. Writes experiments/results/recipe.{json,md},
+keeping the rows of worlds and variants not run this time (and a row's difference to a pair not run this time); the
+.md ends with each variant's validation SR minus its pair's over the worlds where both ran (the mean and the worst
+world: a lever's value is chosen across worlds).
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ WORLDS = {  # name: (config file, overrides)
     "synthetic_t3/tasks18": ("synthetic_t3", {"data.world.num_tasks": 18, "data.world.num_actions": 90}),
     "synthetic_t4/seed1": ("synthetic_t4", {"data.world.seed": 1, "data.features.seed": 1}),
     "synthetic_t4/noisy": ("synthetic_t4", {"data.features.noise": 4.5}),
-    "ur5_t3": ("ur5_t3", {"train.augment_shift": 6}),  # ur5_config as it is: configs/ur5_t3.py until stop 42
+    "ur5_t3": ("ur5_t3", {"train.augment_shift": 6, "train.select_on": "sr"}),  # ur5_config, as ur5_t3.py to stop 42
     "ur5_t4": ("ur5_t4", {}),
 }
 # The recipe was chosen in four rounds, each on validation SR. Round 1 kept the paper's encoder (hidden 64, state

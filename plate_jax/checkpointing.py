@@ -1,11 +1,12 @@
 """Checkpoints: the only module that touches Orbax.
 
 WORKDIR/checkpoints/latest keeps the newest `keep` train states, WORKDIR/checkpoints/best the one with the highest
-validation SR. Orbax writes each checkpoint to a temporary folder and renames it when complete, so a process killed
-mid-save leaves the previous checkpoints intact and the partial one is ignored. A validated latest checkpoint records
-its validation SR too, and resume() offers best the steps a kill between the two saves kept from it; newer latest
-checkpoints that do not restore are moved to checkpoints/unreadable/ (with a warning) and the run resumes from the
-newest that does. So a run killed at any moment, or with a damaged newest checkpoint, ends as an uninterrupted one.
+validation score (the metric config.train.select_on names). Orbax writes each checkpoint to a temporary folder and
+renames it when complete, so a process killed mid-save leaves the previous checkpoints intact and the partial one is
+ignored. A validated latest checkpoint records its validation score too, and resume() offers best the steps a kill
+between the two saves kept from it; newer latest checkpoints that do not restore are moved to checkpoints/unreadable/
+(with a warning) and the run resumes from the newest that does. So a run killed at any moment, or with a damaged
+newest checkpoint, ends as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -42,17 +43,17 @@ class Checkpoints:
             item_handlers=ocp.StandardCheckpointHandler(),
             options=ocp.CheckpointManagerOptions(
                 max_to_keep=1,
-                best_fn=lambda m: m["val_sr"],
+                best_fn=_score,
                 best_mode="max",
                 cleanup_tmp_directories=not reader,
                 multiprocessing_options=_barriers("best"),
             ),
         )
 
-    def save(self, step: int, state, val_metrics: dict[str, float] | None = None) -> None:
-        """Save to latest; with validation metrics also offer it to best (kept if its val_sr is the highest). Latest
-        records the val_sr as well, for resume() to offer the step again if the process dies before best has it."""
-        metrics = None if val_metrics is None else {"val_sr": float(val_metrics["sr"])}
+    def save(self, step: int, state, val_score: float | None = None) -> None:
+        """Save to latest; with a validation score also offer it to best (kept if its score is the highest). Latest
+        records the score as well, for resume() to offer the step again if the process dies before best has it."""
+        metrics = None if val_score is None else {"val_score": float(val_score)}
         self.latest.save(step, args=ocp.args.StandardSave(state), custom_metadata=metrics)
         if metrics is not None:  # a step best holds already (saved before a kill) is skipped by Orbax
             self.best.save(step, args=ocp.args.StandardSave(state), metrics=metrics)
@@ -79,10 +80,10 @@ class Checkpoints:
                 multihost_utils.sync_global_devices("plate_jax: unreadable checkpoints set aside")
             self.latest.reload()
         for kept in self.latest.all_steps():
-            val_sr = (self.latest.metadata(kept).custom_metadata or {}).get("val_sr")
-            if val_sr is not None and kept > max(self.best.all_steps(), default=-1):
+            recorded = self.latest.metadata(kept).custom_metadata
+            if recorded and kept > max(self.best.all_steps(), default=-1):
                 kept_state = state if kept == step else self._load(self.latest, kept, target)
-                self.best.save(kept, args=ocp.args.StandardSave(kept_state), metrics={"val_sr": val_sr})
+                self.best.save(kept, args=ocp.args.StandardSave(kept_state), metrics={"val_score": _score(recorded)})
         return state
 
     def restore(self, which: str | int, target):
@@ -172,6 +173,11 @@ class Checkpoints:
         for manager in (self.latest, self.best):
             manager.wait_until_finished()
             manager.close()
+
+
+def _score(metrics: dict) -> float:
+    """The validation score a checkpoint was saved with (workdirs written before train.select_on: its SR, "val_sr")."""
+    return metrics["val_score"] if "val_score" in metrics else metrics["val_sr"]
 
 
 def _barriers(name: str) -> ocp.options.MultiprocessingOptions:

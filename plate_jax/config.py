@@ -75,6 +75,8 @@ def base_config() -> ml_collections.ConfigDict:
     c.train.warmup_epochs = 0  # cosine: epochs of linear warm-up
     c.train.num_devices = 0  # data-parallel devices: 0 = all devices of all processes; N = the first N (one process)
     c.train.eval_every = 10  # validate (and offer the best checkpoint) every this many epochs
+    c.train.select_on = "sr"  # the validation metric that picks the best checkpoint: sr | accuracy | miou |
+    #                           open_loop_success (ur5: greedy plans executed on data.ur5.num_val_episodes episodes)
     c.train.log_every = 50  # log training metrics every this many steps
     c.train.keep_checkpoints = 3  # latest checkpoints kept besides the best
     c.train.eval_batch_size = 1024  # planning batch for validation and test

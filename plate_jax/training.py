@@ -27,6 +27,7 @@ from plate_jax import distributed, metrics, planner, planning
 from plate_jax.checkpointing import Checkpoints
 from plate_jax.data import Datasets, load_datasets
 from plate_jax.data.pipeline import Batch, PlanningSet, batches
+from plate_jax.envs import closed_loop, reacher
 from plate_jax.models import make_model
 from plate_jax.reports.tables import training_table
 from plate_jax.steps import TrainState, create_train_states, eval_step, first_step, seed_keys, seeds_step, unstack
@@ -51,25 +52,41 @@ def _add(total: dict | None, sums: dict) -> dict:
     return sums if total is None else jax.tree.map(jnp.add, total, sums)
 
 
-def validate_seeds(states: TrainState, model, windows: PlanningSet, batch_size: int) -> dict:
+def validate_seeds(states: TrainState, model, windows: PlanningSet, batch_size: int, reaching=None) -> dict:
     """validate for each seed of states [S, ...] (host arrays): the seeds' mean of every metric and, with more than
     one seed, each seed's under "seeds"."""
-    per_seed = [validate(state, model, windows, batch_size) for state in unstack(states)]
+    per_seed = [validate(state, model, windows, batch_size, reaching) for state in unstack(states)]
     result = {key: float(np.mean([r[key] for r in per_seed])) for key in per_seed[0]}
     if len(per_seed) > 1:
         result["seeds"] = per_seed
     return result
 
 
-def validate(state: TrainState, model, windows: PlanningSet, batch_size: int) -> dict[str, float]:
-    """Teacher-forced loss terms and greedy-planning SR / accuracy / per-sample mIoU on a planning set."""
+def validate(state: TrainState, model, windows: PlanningSet, batch_size: int, reaching=None) -> dict[str, float]:
+    """Teacher-forced loss terms and greedy-planning SR / accuracy / per-sample mIoU on a planning set; with
+    `reaching` (reaching_validation), also the greedy plans' open-loop success on the validation episodes."""
     total = None
     for batch in batches(windows, batch_size, seed=0, epoch=0, shuffle=False, drop_remainder=False):
         total = _add(total, eval_step(state, batch))
     result = normalise(total, windows.horizon)
     greedy = planning.plan_set(model, {"params": state.params}, windows, batch_size=batch_size)
     result.update(metrics.compute(greedy, windows.actions))
+    if reaching is not None:
+        result["open_loop_success"] = reaching(model, {"params": state.params})
     return result
+
+
+def reaching_validation(config: ml_collections.ConfigDict, data: Datasets):
+    """ur5: (model, variables) -> the greedy plans' open-loop success on data.val_episodes, with fixed images and
+    execution noise; None for the feature worlds."""
+    if data.val_episodes is None:
+        return None
+    env, (episodes, appearances) = reacher.ReacherConfig(**config.data.reacher), data.val_episodes
+    key = jax.random.fold_in(jax.random.key(config.seed), 8)
+    return functools.partial(
+        closed_loop.greedy_success, env, episodes=episodes, appearances=appearances, key=key,
+        horizon=config.data.horizon, size=config.data.ur5.image_size,
+    )  # fmt: skip
 
 
 class _Log:
@@ -127,6 +144,8 @@ def seed_batches(config: ml_collections.ConfigDict, train: PlanningSet, epoch: i
 
 # config.train fields that must be at least 1 (batch_size: a positive multiple of the device count).
 AT_LEAST_ONE = ("num_epochs", "num_seeds", "eval_every", "log_every", "keep_checkpoints", "eval_batch_size")
+# Validation metrics config.train.select_on may pick the best checkpoint by (open_loop_success: ur5 only).
+SELECTABLE = ("sr", "accuracy", "miou", "open_loop_success")
 
 
 def check_train(train: ml_collections.ConfigDict, num_devices: int) -> None:
@@ -139,6 +158,8 @@ def check_train(train: ml_collections.ConfigDict, num_devices: int) -> None:
     for name in AT_LEAST_ONE:
         if train[name] < 1:
             raise ValueError(f"config.train.{name} must be >= 1, got {train[name]}")
+    if train.select_on not in SELECTABLE:
+        raise ValueError(f"config.train.select_on must be one of {SELECTABLE}, got {train.select_on!r}")
 
 
 def check_splits(data: Datasets, config: ml_collections.ConfigDict) -> None:
@@ -163,6 +184,11 @@ def check_splits(data: Datasets, config: ml_collections.ConfigDict) -> None:
                 "file": f"config.data.test_file={d.test_file!r} names no loaded video; check it",
             }.get(d.split, f"config.data.split={d.split!r}"),
         }
+    if config.train.select_on == "open_loop_success" and (d.source != "ur5" or d.ur5.num_val_episodes < 1):
+        raise ValueError(
+            "config.train.select_on='open_loop_success' needs closed-loop validation episodes: config.data.source "
+            f"'ur5' (got {d.source!r}) with config.data.ur5.num_val_episodes >= 1"
+        )
     for name, label in (("val", "validation"), ("test", "test")):
         if not len(getattr(data, name)):
             raise ValueError(
@@ -240,6 +266,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
     # depends on the device count.
     step_fn = jax.jit(seeds_step, donate_argnums=0)
 
+    reaching = reaching_validation(config, data)
     horizon, start_time, trained = config.data.horizon, time.perf_counter(), 0
     progress = tqdm(total=total_steps, initial=int(start_epoch * steps_per_epoch), disable=not primary)
     try:
@@ -264,9 +291,11 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
                 raise TrainingDiverged(divergence(config, data.train, epoch, losses, last, workdir / "checkpoints"))
             val = None
             if (epoch + 1) % config.train.eval_every == 0 or epoch + 1 == config.train.num_epochs:
-                val = validate_seeds(distributed.to_host(state), model, data.val, config.train.eval_batch_size)
+                val = validate_seeds(
+                    distributed.to_host(state), model, data.val, config.train.eval_batch_size, reaching
+                )
                 log.write(step, "val", val)
-            checkpoints.save(step, state, val)
+            checkpoints.save(step, state, None if val is None else val[config.train.select_on])
     finally:
         progress.close()
         checkpoints.close()
@@ -277,7 +306,8 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
     best = distributed.to_host(checkpoints.restore("best", state))
     results = {
         "best_step": checkpoints.best_step(),
-        "val": validate_seeds(best, model, data.val, config.train.eval_batch_size),
+        "selected_on": config.train.select_on,
+        "val": validate_seeds(best, model, data.val, config.train.eval_batch_size, reaching),
         "test": validate_seeds(best, model, data.test, config.train.eval_batch_size),
         "num_train_windows": len(data.train),
         "steps_per_epoch": steps_per_epoch,

@@ -1,6 +1,7 @@
 """UR5 data as PlanningSets, and closed-loop evaluation: sanity baselines, and planning inside the jitted loop."""
 
 import dataclasses
+import json
 
 import jax
 import jax.numpy as jnp
@@ -8,14 +9,16 @@ import numpy as np
 import pytest
 from tiny import assert_matches_golden, tiny_config
 
-from plate_jax import evaluation, training
+from plate_jax import evaluation, planner, training
 from plate_jax.config import base_config
 from plate_jax.data import load_datasets, ur5
 from plate_jax.envs import closed_loop, reacher
 from plate_jax.models import EncoderConfig, PlanningTransformer
 from plate_jax.planning import plan
 
-SETUP = ur5.UR5Config(num_demos=3, num_val_demos=1, num_test_episodes=6, image_size=32, num_distractors=1)
+SETUP = ur5.UR5Config(
+    num_demos=3, num_val_demos=1, num_val_episodes=4, num_test_episodes=6, image_size=32, num_distractors=1
+)
 ENV = reacher.ReacherConfig()
 KEY = jax.random.key(0)
 
@@ -30,6 +33,15 @@ def data_config():
 @pytest.fixture(scope="module")
 def data():
     return load_datasets(data_config())
+
+
+def test_validation_episodes_are_their_own_draw_apart_from_the_test_episodes():
+    val, val_appearances = ur5.evaluation_setup(SETUP, ENV, 3, split="val")
+    test, _ = ur5.evaluation_setup(SETUP, ENV, 3)
+    assert val.start.shape == (SETUP.num_val_episodes, 3) and len(val_appearances.eye) == SETUP.num_val_episodes
+    assert not np.isclose(np.asarray(val.start)[:, None], np.asarray(test.start)[None]).all(-1).any()
+    with pytest.raises(ValueError, match="split must be 'val' or 'test', got 'train'"):
+        ur5.evaluation_setup(SETUP, ENV, 3, split="train")
 
 
 def test_demonstration_windows_follow_the_expert(data):
@@ -118,3 +130,25 @@ def test_evaluate_writes_table_ii_for_a_tiny_trained_run(tmp_path):
     assert "| Expert (true state) | 3 | 100.00 [100.00, 100.00] |" in (tmp_path / "run" / "results.md").read_text()
     assert (tmp_path / "run" / "figures" / "episodes.png").exists()
     assert_matches_golden(results, "tiny_table_ii")  # every row and interval, as recorded (tests/golden)
+
+
+def test_selecting_on_open_loop_success_keeps_the_checkpoint_whose_greedy_plans_reach_the_most_episodes(data, tmp_path):
+    overrides = {
+        "data.source": "ur5", "data.ur5": dataclasses.asdict(SETUP), "model.encoder.kind": "conv",
+        "train.num_epochs": 3, "train.eval_every": 1, "train.select_on": "open_loop_success",
+    }  # fmt: skip
+    config = tiny_config(tmp_path / "cache", **overrides)
+    results = training.train_and_evaluate(config, tmp_path / "run", data)
+    lines = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    success = {line["step"]: line["open_loop_success"] for line in lines if line["split"] == "val"}
+    assert len(success) == 3 and success[results["best_step"]] == max(success.values())
+    assert results["selected_on"] == "open_loop_success"
+    # The same number from the public pieces: the best checkpoint's greedy plans, executed on the validation episodes.
+    best = planner.load_planner(tmp_path / "run")
+    assert best.step == results["best_step"]
+    episodes, appearances = data.val_episodes
+    key = jax.random.fold_in(jax.random.key(config.seed), 8)
+    _, _, reached = closed_loop.run(
+        ENV, closed_loop.BeamPlanner(best.model), best.variables, episodes, appearances, key, horizon=3, size=32
+    )
+    assert results["val"]["open_loop_success"] == pytest.approx(float(np.mean(reached)))

@@ -138,7 +138,9 @@ def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name
     )
     assert ur5_round_2 == ur5_config(3).to_dict()  # on UR5, round 2 is ur5_config as it is
     configured = recipe.config_module("ur5_t3").get_config().to_dict()
-    assert recipe.row_config("ur5_t3", "round 2 with shifts of up to 12 pixels", root="").to_dict() == configured
+    assert configured["train"].pop("select_on") == "open_loop_success"  # since stop 44 (README, Table II)
+    shifts_of_12 = recipe.row_config("ur5_t3", "round 2 with shifts of up to 12 pixels", root="").to_dict()
+    assert shifts_of_12["train"].pop("select_on") == "sr" and shifts_of_12 == configured
     assert ur5_goal["model"]["plate"].pop("goal_input") and not ur5_round_2["model"]["plate"].pop("goal_input")
     assert ur5_goal == ur5_round_2  # round 4's lever, and nothing else
     ur5 = recipe.row_config("ur5_t3", "with the recipe's optimiser", root="")

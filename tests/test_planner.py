@@ -174,7 +174,7 @@ def test_several_seeds_load_as_their_ensemble_or_one_seed(cache_dir, tmp_path):
     states = jax.jit(lambda: create_train_states(config, model, (16,), np.float32))()  # jitted: seconds faster
     states = states.replace(step=jnp.full(2, 7))  # as trained to step 7
     checkpoints = Checkpoints(tmp_path / "checkpoints")
-    checkpoints.save(7, states, {"sr": 0.5})
+    checkpoints.save(7, states, 0.5)
     checkpoints.close()
     planner.record(config, tmp_path, fake_data())
     start, goal = OBS[:, 0].repeat(2, -1), OBS[:, -1].repeat(2, -1)  # [5, 16]

@@ -170,6 +170,8 @@ def test_a_damaged_step_asked_for_by_number_raises_and_latest_falls_back(tiny_ru
         ({"data.world.videos_per_task": 4}, r"the validation set has no planning windows: config.data.val_fraction"),
         ({"data.test_fraction": 0.0}, r"the test set has no planning windows: config.data.test_fraction=0.0"),
         ({"data.split": "file"}, r"the test set has no planning windows: config.data.test_file='.*unknown.json'"),
+        ({"train.select_on": "loss"}, r"config.train.select_on must be one of \('sr', .*\), got 'loss'"),
+        ({"train.select_on": "open_loop_success"}, r"select_on='open_loop_success' needs .*\.source 'ur5' \(got"),
     ],
 )
 def test_a_config_a_run_cannot_finish_is_refused_before_training(cache_dir, tmp_path, overrides, message):
@@ -241,3 +243,24 @@ def test_a_diverging_run_names_the_videos_of_the_batch_and_says_no_checkpoint_ex
         f"no checkpoint exists yet in {tmp_path / 'checkpoints'}"
     )
     assert data.train.video_names[video] in names
+
+
+def test_best_keeps_the_highest_validation_score_and_reads_workdirs_that_recorded_val_sr(tiny_run, tmp_path):
+    checkpoints = Checkpoints(tiny_run[0] / "checkpoints", reader=True)
+    state = checkpoints.read("latest")
+    checkpoints.close()
+    checkpoints = Checkpoints(tmp_path / "new")
+    for step, score in ((1, 0.2), (2, 0.7), (3, 0.4), (4, None)):
+        checkpoints.save(step, state, score)
+    checkpoints.close()
+    options = ocp.CheckpointManagerOptions(max_to_keep=1, best_fn=lambda m: m["val_sr"], best_mode="max")
+    old = ocp.CheckpointManager(
+        tmp_path / "old" / "best", item_handlers=ocp.StandardCheckpointHandler(), options=options
+    )
+    old.save(5, args=ocp.args.StandardSave(state), metrics={"val_sr": 0.3})  # as runs before train.select_on saved
+    old.wait_until_finished()
+    old.close()
+    for directory, best in (("new", 2), ("old", 5)):
+        checkpoints = Checkpoints(tmp_path / directory, reader=True)
+        assert checkpoints.best_step() == best
+        checkpoints.close()

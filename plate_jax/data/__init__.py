@@ -19,6 +19,7 @@ class Datasets:
     val: PlanningSet
     test: PlanningSet
     report: LoadReport
+    val_episodes: tuple | None = None  # ur5: the closed-loop validation episodes, appearances (ur5.evaluation_setup)
 
 
 CROSSTASK_RELEASE = (

@@ -4,7 +4,9 @@ episodes from the simulator in plate_jax.envs.
 train and val: windows of T consecutive steps of seeded expert demonstrations (the paper: 100 demonstrations, 2,150
 image-action pairs), training appearances. test: seeded evaluation episodes, a start and the T noise-free moves to the
 block, rendered with training appearances. The planners are judged on the same episodes in closed loop, under
-training and held-out appearances (envs/closed_loop.py, evaluation.py).
+training and held-out appearances (envs/closed_loop.py, evaluation.py). Validation also has episodes of its own, drawn
+apart from the test's, on which training can judge greedy plans in closed loop (train.select_on =
+"open_loop_success").
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ RENDER_BATCH = 64  # frames per vmapped render call
 class UR5Config:
     num_demos: int = 100  # training demonstrations (paper: 100)
     num_val_demos: int = 10  # more, for model selection
+    num_val_episodes: int = 100  # closed-loop validation episodes (seeded apart from the test's), for model selection
     num_test_episodes: int = 50  # evaluation episodes (paper: 50)
     image_size: int = 128  # pixels per side
     num_distractors: int = 3  # cubes on the floor
@@ -106,14 +109,17 @@ def demonstration_windows(
 
 
 def evaluation_setup(
-    config: UR5Config, env: reacher.ReacherConfig, horizon: int, *, held_out: bool = False
+    config: UR5Config, env: reacher.ReacherConfig, horizon: int, *, held_out: bool = False, split: str = "test"
 ) -> tuple[reacher.Episode, render.Appearance]:
-    """The seeded evaluation episodes and their appearances (training or held-out: the same episodes either way)."""
-    episode_key, appearance_key = jax.random.split(jax.random.fold_in(jax.random.key(config.seed), 2))
-    keys = jax.random.split(episode_key, config.num_test_episodes)
-    episodes = jax.vmap(lambda k: reacher.episode(env, k, horizon))(keys)
-    appearances = _appearances(appearance_key, config.num_test_episodes, held_out=held_out,
-                               num_distractors=config.num_distractors)  # fmt: skip
+    """The seeded evaluation episodes of `split` ("test": Table II's; "val": the closed-loop validation episodes,
+    drawn apart from them) and their appearances (training or held-out: the same episodes either way)."""
+    if split not in ("val", "test"):
+        raise ValueError(f"split must be 'val' or 'test', got {split!r}")
+    count = config.num_test_episodes if split == "test" else config.num_val_episodes
+    root = jax.random.fold_in(jax.random.key(config.seed), 2 if split == "test" else 4)
+    episode_key, appearance_key = jax.random.split(root)
+    episodes = jax.vmap(lambda k: reacher.episode(env, k, horizon))(jax.random.split(episode_key, count))
+    appearances = _appearances(appearance_key, count, held_out=held_out, num_distractors=config.num_distractors)
     return episodes, appearances
 
 
@@ -156,8 +162,9 @@ def window_positions(data_config, split: str) -> tuple[np.ndarray, np.ndarray]:
     return tips, demos.block[[d for d, _ in starts]].reshape(-1, 3)
 
 
-def load(data_config) -> tuple[PlanningSet, PlanningSet, PlanningSet, LoadReport]:
-    """train / val / test PlanningSets for a `config.data` block with source "ur5"."""
+def load(data_config) -> tuple[PlanningSet, PlanningSet, PlanningSet, LoadReport, tuple]:
+    """train / val / test PlanningSets for a `config.data` block with source "ur5", its report, and the closed-loop
+    validation episodes with their (training) appearances."""
     config, env = UR5Config(**data_config.ur5), reacher.ReacherConfig(**data_config.reacher)
     root = jax.random.key(config.seed)
     train, pairs = demonstration_windows(
@@ -171,6 +178,7 @@ def load(data_config) -> tuple[PlanningSet, PlanningSet, PlanningSet, LoadReport
         f"UR5 reacher: {config.num_demos} demonstrations, {pairs} image-action pairs, {config.image_size}x"
         f"{config.image_size} images",
         f"T={data_config.horizon}: {len(train)} training windows, {len(val)} validation windows "
-        f"({config.num_val_demos} demonstrations), {len(test)} test episodes",
+        f"({config.num_val_demos} demonstrations), {len(test)} test episodes, {config.num_val_episodes} closed-loop "
+        "validation episodes",
     ])  # fmt: skip
-    return train, val, test, report
+    return train, val, test, report, evaluation_setup(config, env, data_config.horizon, split="val")

@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from plate_jax.envs import reacher, render
 from plate_jax.planning import plan
@@ -128,6 +129,14 @@ def run(
             positions.append(position)
         actions, positions = jnp.stack(taken, 1), jnp.stack(positions, 1)
     return actions, positions, jax.vmap(lambda p, b: reacher.success(env, p, b))(positions[:, -1], episodes.block)
+
+
+def greedy_success(
+    env: reacher.ReacherConfig, model, variables, episodes, appearances, key, *, horizon: int, size: int
+) -> float:
+    """The share of the episodes that `model`'s greedy plans reach, executed open loop (Table II's greedy row)."""
+    outcome = run(env, BeamPlanner(model), variables, episodes, appearances, key, horizon=horizon, size=size)
+    return float(np.mean(np.asarray(outcome[2])))
 
 
 @functools.partial(jax.jit, static_argnames=("env", "horizon"))

@@ -9,12 +9,14 @@ from plate_jax import metrics
 from plate_jax.reports import checkpoint_suffix
 
 LABELS = {"sr": "SR %", "accuracy": "accuracy %", "miou": "mIoU % (per sample)"}
+SELECTED_ON = {"sr": "SR", "accuracy": "accuracy", "miou": "mIoU", "open_loop_success": "open-loop success"}
 
 
 def training_table(results: dict, horizon: int) -> str:
     """Greedy validation and test metrics of the best checkpoint (train_results.json), as train.py prints them."""
     lines = [
-        f"greedy planning, best checkpoint (step {results['best_step']}, selected on validation SR):",
+        f"greedy planning, best checkpoint (step {results['best_step']}, selected on validation "
+        f"{SELECTED_ON[results['selected_on']]}):",
         "| split | T | SR % | accuracy % | mIoU % (per sample) |",
         "| --- | --- | --- | --- | --- |",
     ]
