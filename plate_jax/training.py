@@ -184,7 +184,7 @@ def check_splits(data: Datasets, config: ml_collections.ConfigDict) -> None:
                 "file": f"config.data.test_file={d.test_file!r} names no loaded video; check it",
             }.get(d.split, f"config.data.split={d.split!r}"),
         }
-    if config.train.select_on == "open_loop_success" and (d.source != "ur5" or d.ur5.num_val_episodes < 1):
+    if config.train.select_on == "open_loop_success" and data.val_episodes is None:
         raise ValueError(
             "config.train.select_on='open_loop_success' needs closed-loop validation episodes: config.data.source "
             f"'ur5' (got {d.source!r}) with config.data.ur5.num_val_episodes >= 1"

@@ -152,3 +152,15 @@ def test_selecting_on_open_loop_success_keeps_the_checkpoint_whose_greedy_plans_
         ENV, closed_loop.BeamPlanner(best.model), best.variables, episodes, appearances, key, horizon=3, size=32
     )
     assert results["val"]["open_loop_success"] == pytest.approx(float(np.mean(reached)))
+
+
+def test_without_validation_episodes_selecting_on_open_loop_success_is_refused_by_name(tmp_path):
+    overrides = {
+        "data.source": "ur5", "data.ur5": dataclasses.asdict(dataclasses.replace(SETUP, num_val_episodes=0)),
+        "model.encoder.kind": "conv", "train.select_on": "open_loop_success",
+    }  # fmt: skip
+    config = tiny_config(tmp_path / "cache", **overrides)
+    assert load_datasets(config.data).val_episodes is None  # nothing to judge plans on; SR selection still runs
+    with pytest.raises(ValueError, match=r"needs closed-loop validation episodes: .*num_val_episodes >= 1"):
+        training.train_and_evaluate(config, tmp_path / "run")
+    assert not (tmp_path / "run" / "checkpoints").exists()

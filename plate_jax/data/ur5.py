@@ -162,9 +162,9 @@ def window_positions(data_config, split: str) -> tuple[np.ndarray, np.ndarray]:
     return tips, demos.block[[d for d, _ in starts]].reshape(-1, 3)
 
 
-def load(data_config) -> tuple[PlanningSet, PlanningSet, PlanningSet, LoadReport, tuple]:
+def load(data_config) -> tuple[PlanningSet, PlanningSet, PlanningSet, LoadReport, tuple | None]:
     """train / val / test PlanningSets for a `config.data` block with source "ur5", its report, and the closed-loop
-    validation episodes with their (training) appearances."""
+    validation episodes with their (training) appearances (None without any)."""
     config, env = UR5Config(**data_config.ur5), reacher.ReacherConfig(**data_config.reacher)
     root = jax.random.key(config.seed)
     train, pairs = demonstration_windows(
@@ -181,4 +181,5 @@ def load(data_config) -> tuple[PlanningSet, PlanningSet, PlanningSet, LoadReport
         f"({config.num_val_demos} demonstrations), {len(test)} test episodes, {config.num_val_episodes} closed-loop "
         "validation episodes",
     ])  # fmt: skip
-    return train, val, test, report, evaluation_setup(config, env, data_config.horizon, split="val")
+    episodes = evaluation_setup(config, env, data_config.horizon, split="val") if config.num_val_episodes else None
+    return train, val, test, report, episodes
