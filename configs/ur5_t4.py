@@ -1,16 +1,20 @@
 """PlaTe on the simulated UR5 reaching benchmark, T = 4: 100 rendered expert demonstrations (128x128 RGB, 7 actions),
-the image encoder with augmentation, and 50 evaluation episodes in closed loop.
+the image encoder with augmentation, the best checkpoint picked by its greedy plans' success on 100 validation
+episodes in closed loop, and 50 evaluation episodes in closed loop.
 
     python train.py --config configs/ur5_t4.py --workdir workdirs/ur5_t4
     python evaluate.py --config configs/ur5_t4.py --workdir workdirs/ur5_t4
 
 The demonstrations are rendered on every load (about 40 s). Training takes 25 to 55 minutes on 2 CPU cores (the VM's
-speed varies). Expect 38% success for PlaTe (beam 10; 60% replanning after each step), 8% for DDN and about 13% for
-a random plan, on training appearances (README, Table II).
+speed varies); the evaluation trains DDN the same way, then runs every planner in closed loop (about 40 minutes).
+Expect 38% success for PlaTe (beam 10; 40% greedy, 60% replanning after each step), 56% for DDN (beam 10), 12% for
+the MLP read-out of the pixels and about 13% for a random plan, on training appearances (README, Table II).
 """
 
 from plate_jax.config import ur5_config
 
 
 def get_config():
-    return ur5_config(horizon=4)
+    config = ur5_config(horizon=4)
+    config.train.select_on = "open_loop_success"  # the best checkpoint by its greedy plans on 100 validation episodes
+    return config

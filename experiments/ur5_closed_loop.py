@@ -14,8 +14,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-
 from experiments import parse_runs
 from plate_jax import metrics
 from plate_jax.reports.tables import interval_cell
@@ -52,13 +50,12 @@ def compare(runs: dict[str, dict]) -> list[dict]:
         for method in (m for m in results["methods"] if m["method"].startswith("PlaTe")):
             row = {"run": name, "method": method["method"]}
             for a in APPEARANCES:
-                success = np.asarray(method[f"{a}_episodes"])
                 row[a], row[f"{a}_interval"] = method[a], method[f"{a}_interval"]
                 if name != first_name:
-                    d = success - np.asarray(first_methods[method["method"]][f"{a}_episodes"])
-                    row[f"{a}_minus_first"] = float(d.mean())
-                    resampled = np.array([d[i].mean() for i in indices])
-                    row[f"{a}_minus_first_interval"] = metrics.interval(resampled, first["level"])
+                    baseline_N = first_methods[method["method"]][f"{a}_episodes"]
+                    row[f"{a}_minus_first"], row[f"{a}_minus_first_interval"] = metrics.paired_difference(
+                        method[f"{a}_episodes"], baseline_N, indices, first["level"]
+                    )
             rows.append(row)
     return rows
 

@@ -186,6 +186,16 @@ def interval(values_R: np.ndarray, level: float = 0.95) -> tuple[float, float]:
     return float(low), float(high)
 
 
+def paired_difference(a_N, b_N, indices: list[np.ndarray], level: float = 0.95) -> tuple[float, tuple[float, float]]:
+    """mean(a - b) over N paired outcomes (two planners on the same samples) and its percentile bootstrap interval
+    over the resamples `indices` (pass the draws each planner's own interval used)."""
+    a_N, b_N = np.asarray(a_N, np.float64), np.asarray(b_N, np.float64)
+    if a_N.ndim != 1 or a_N.shape != b_N.shape:
+        raise ValueError(f"paired outcomes must be two [N] arrays of one length, got {a_N.shape} and {b_N.shape}")
+    d_N = a_N - b_N
+    return float(d_N.mean()), interval(np.array([d_N[i].mean() for i in indices]), level)
+
+
 def planner_table(
     plans: dict[str, np.ndarray],
     gt_NxT,

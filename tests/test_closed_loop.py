@@ -128,6 +128,12 @@ def test_evaluate_writes_table_ii_for_a_tiny_trained_run(tmp_path):
             assert low <= row[key] <= high and len(row[f"{key}_episodes"]) == SETUP.num_test_episodes
             assert np.mean(row[f"{key}_episodes"]) == pytest.approx(row[key])  # the episodes' outcomes, kept
     assert "| Expert (true state) | 3 | 100.00 [100.00, 100.00] |" in (tmp_path / "run" / "results.md").read_text()
+    compared = {(c["method"], c["baseline"]): c for c in results["comparisons"]}
+    assert ("PlaTe, beam 2", "DDN, beam 2") in compared and ("PlaTe, beam 2", "PlaTe, greedy") in compared
+    for (method, baseline), c in compared.items():
+        for key in ("training", "held_out"):  # paired on the same episodes: the difference of the two rows
+            assert c[key] == pytest.approx(rows[method][key] - rows[baseline][key])
+    assert "| PlaTe, beam 2 | DDN, beam 2 | " in (tmp_path / "run" / "results.md").read_text()
     assert (tmp_path / "run" / "figures" / "episodes.png").exists()
     assert_matches_golden(results, "tiny_table_ii")  # every row and interval, as recorded (tests/golden)
 

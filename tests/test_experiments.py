@@ -137,6 +137,11 @@ def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name
         for variant in (recipe.BASELINE, "round 2 with the goal state in every token")
     )
     assert ur5_round_2 == ur5_config(3).to_dict()  # on UR5, round 2 is ur5_config as it is
+    ur5_t4_round_2 = recipe.row_config("ur5_t4", recipe.BASELINE, root="").to_dict()
+    assert ur5_t4_round_2 == ur5_config(4).to_dict()
+    configured_t4 = recipe.config_module("ur5_t4").get_config().to_dict()
+    assert configured_t4["train"].pop("select_on") == "open_loop_success"  # since stop 45
+    assert ur5_t4_round_2["train"].pop("select_on") == "sr" and ur5_t4_round_2 == configured_t4
     configured = recipe.config_module("ur5_t3").get_config().to_dict()
     assert configured["train"].pop("select_on") == "open_loop_success"  # since stop 44 (README, Table II)
     shifts_of_12 = recipe.row_config("ur5_t3", "round 2 with shifts of up to 12 pixels", root="").to_dict()

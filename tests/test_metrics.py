@@ -71,6 +71,18 @@ def test_bootstrap_interval_matches_the_binomial_standard_error():
     assert set(values) == set(metrics.METRICS)
 
 
+def test_paired_difference_resamples_the_episodes_of_both_planners_together():
+    a, b = [1, 1, 0, 0, 1], [0, 1, 0, 1, 1]  # differences +1, 0, 0, -1, 0
+    indices = [np.array([0, 0, 1, 2, 3]), np.array([3, 3, 3, 4, 4]), np.array([0, 1, 2, 3, 4])]
+    mean, (low, high) = metrics.paired_difference(a, b, indices, level=0.5)
+    assert mean == 0.0  # 3 successes each
+    assert (low, high) == tuple(np.quantile([0.2, -0.6, 0.0], [0.25, 0.75]))  # each resample's mean difference
+    shifted = metrics.paired_difference(np.add(b, 1), b, indices)
+    assert shifted == (1.0, (1.0, 1.0))  # a constant difference has no spread, however wide each side's own is
+    with pytest.raises(ValueError, match=r"two \[N\] arrays of one length, got \(5,\) and \(4,\)"):
+        metrics.paired_difference(a, b[:4], indices)
+
+
 def test_cluster_bootstrap_draws_whole_groups():
     groups = np.repeat([7, 3, 9], [2, 3, 4])[np.random.default_rng(1).permutation(9)]
     for idx in metrics.resample_indices(9, groups=groups, num_resamples=50):

@@ -84,8 +84,31 @@ def run(
         "success_radius": env.success_radius,
         "level": e.level,
         "methods": list(rows.values()),
+        "comparisons": comparisons(rows, k, indices, e.level),
     }
     tables.write(workdir, results, tables.table_ii(results), checkpoint)
     episodes, appearances, positions = shown["training"]
     figures.write_reaching(workdir, episodes, appearances, positions, setup.image_size, e.num_examples, checkpoint)
     return results
+
+
+def comparisons(rows: dict[str, dict], k: int, indices: list[np.ndarray], level: float) -> list[dict]:
+    """PlaTe's paired differences on the same episodes: beam k minus greedy, replanning minus beam k, and each
+    against DDN's same search and against the read-outs (the pairs whose rows exist)."""
+    beam, replan = f"PlaTe, beam {k}", f"PlaTe, beam {k}, replanning after each step"
+    pairs = [
+        (beam, "PlaTe, greedy"),
+        (replan, beam),
+        (beam, f"DDN, beam {k}"),
+        (replan, f"DDN, beam {k}, replanning after each step"),
+        (beam, "Ridge read-out of (o_1, o_g), 16x16 pixels"),
+        (beam, "MLP read-out of (o_1, o_g), 16x16 pixels"),
+    ]
+    out = []
+    for method, baseline in (pair for pair in pairs if pair[1] in rows):
+        row = {"method": method, "baseline": baseline}
+        for a in ("training", "held_out"):
+            a_N, b_N = rows[method][f"{a}_episodes"], rows[baseline][f"{a}_episodes"]
+            row[a], row[f"{a}_interval"] = metrics.paired_difference(a_N, b_N, indices, level)
+        out.append(row)
+    return out

@@ -47,6 +47,17 @@ def table_ii(results: dict) -> str:
     for row in results["methods"]:
         cells = [interval_cell(row, key) for key in ("training", "held_out")]
         lines.append(f"| {row['method']} | {results['horizon']} | {cells[0]} | {cells[1]} |")
+    if results.get("comparisons"):  # absent from results.json files written before stop 45
+        lines += [
+            "",
+            "Paired differences on the same episodes (percentage points):",
+            "",
+            "| method | minus | training appearances | held-out appearances |",
+            "| --- | --- | --- | --- |",
+        ]
+        for row in results["comparisons"]:
+            cells = [interval_cell(row, key, True) for key in ("training", "held_out")]
+            lines.append(f"| {row['method']} | {row['baseline']} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines) + "\n"
 
 
