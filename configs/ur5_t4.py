@@ -17,4 +17,5 @@ from plate_jax.config import ur5_config
 def get_config():
     config = ur5_config(horizon=4)
     config.train.select_on = "open_loop_success"  # the best checkpoint by its greedy plans on 100 validation episodes
+    config.train.num_epochs = 80  # validation open-loop success 50 against 40 % at 40 epochs (README, Table II)
     return config

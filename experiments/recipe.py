@@ -19,12 +19,12 @@ doubles the configured 40, "round 2 with the goal state in every token" adds rou
 hidden 256 and state 128" gives the image encoder the feature recipe's sizes, "round 2 with 32 keypoints" reads the
 image encoder's last feature map out as 32 spatial-softmax keypoints, "round 2 with shifts of up to 12 pixels" doubles
 the augmentation's shift (configs/ur5_t3.py since stop 42; since stops 44 and 45 both configs also pick their best
-checkpoint on closed-loop success: README, Table II), and test SR is over the offline windows of the 50 evaluation
-episodes (closed loop: evaluate.py, Table II). Each row, and the row it is paired with, trains into
-WORKDIR/<world>/<variant> (a finished run is reused, an unfinished one resumes), with one seed. Writes
-experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run this time (and a row's
-difference to a pair not run this time); the .md ends with each variant's validation SR minus its pair's over the
-worlds where both ran (the mean and the worst world: a lever's value is chosen across worlds).
+checkpoint on closed-loop success, and since stop 46 configs/ur5_t4.py trains 80 epochs: README, Table II), and test
+SR is over the offline windows of the 50 evaluation episodes (closed loop: evaluate.py, Table II). Each row, and the
+row it is paired with, trains into WORKDIR/<world>/<variant> (a finished run is reused, an unfinished one resumes),
+with one seed. Writes experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run this time
+(and a row's difference to a pair not run this time); the .md ends with each variant's validation SR minus its pair's
+over the worlds where both ran (the mean and the worst world: a lever's value is chosen across worlds).
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ WORLDS = {  # name: (config file, overrides)
     "synthetic_t4/seed1": ("synthetic_t4", {"data.world.seed": 1, "data.features.seed": 1}),
     "synthetic_t4/noisy": ("synthetic_t4", {"data.features.noise": 4.5}),
     "ur5_t3": ("ur5_t3", {"train.augment_shift": 6, "train.select_on": "sr"}),  # ur5_config, as ur5_t3.py to stop 42
-    "ur5_t4": ("ur5_t4", {"train.select_on": "sr"}),  # ur5_config, as ur5_t4.py to stop 44
+    "ur5_t4": ("ur5_t4", {"train.select_on": "sr", "train.num_epochs": 40}),  # ur5_config, as ur5_t4.py to stop 44
 }
 # The recipe was chosen in four rounds, each on validation SR. Round 1 kept the paper's encoder (hidden 64, state
 # 32, state weight 1) and chose whitening, predicted states, weight decay, the cosine schedule and label smoothing

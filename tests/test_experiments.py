@@ -141,6 +141,7 @@ def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name
     assert ur5_t4_round_2 == ur5_config(4).to_dict()
     configured_t4 = recipe.config_module("ur5_t4").get_config().to_dict()
     assert configured_t4["train"].pop("select_on") == "open_loop_success"  # since stop 45
+    assert configured_t4["train"].pop("num_epochs") == 80 and ur5_t4_round_2["train"].pop("num_epochs") == 40  # stop 46
     assert ur5_t4_round_2["train"].pop("select_on") == "sr" and ur5_t4_round_2 == configured_t4
     configured = recipe.config_module("ur5_t3").get_config().to_dict()
     assert configured["train"].pop("select_on") == "open_loop_success"  # since stop 44 (README, Table II)
