@@ -5,10 +5,10 @@ episodes in closed loop, and 50 evaluation episodes in closed loop.
     python train.py --config configs/ur5_t4.py --workdir workdirs/ur5_t4
     python evaluate.py --config configs/ur5_t4.py --workdir workdirs/ur5_t4
 
-The demonstrations are rendered on every load (about 40 s). Training takes 25 to 55 minutes on 2 CPU cores (the VM's
-speed varies); the evaluation trains DDN the same way, then runs every planner in closed loop (about 40 minutes).
-Expect 38% success for PlaTe (beam 10; 40% greedy, 60% replanning after each step), 56% for DDN (beam 10), 12% for
-the MLP read-out of the pixels and about 13% for a random plan, on training appearances (README, Table II).
+The demonstrations are rendered on every load (about 40 s). Training 80 epochs takes 50 to 110 minutes on 2 CPU cores
+(the VM's speed varies); the evaluation trains DDN the same way, then runs every planner in closed loop (about 100
+minutes). Expect 44% success for PlaTe (beam 10; 42% greedy, 74% replanning after each step), 60% for DDN (beam 10),
+12% for the MLP read-out of the pixels and about 13% for a random plan, on training appearances (README, Table II).
 """
 
 from plate_jax.config import ur5_config
