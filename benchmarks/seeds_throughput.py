@@ -1,11 +1,13 @@
 """Seeds as an axis: the cost of training S seeds in one vmapped step (train.num_seeds), against one seed.
 
-    python -m benchmarks.seeds_throughput [--seeds 1 2 5] [--rounds 3] [--repeats 10] [--epochs 10]
+    python -m benchmarks.seeds_throughput [--seeds 1 2 5] [--rounds 3] [--repeats 10] [--epochs 10] [--image-rounds 2]
 
-Two measurements, on configs/synthetic_t3.py's model and optimiser:
-- the jitted train step alone (train_step vmapped over the seed axis, the state donated) on random 3200-d windows,
-  batch 64 per seed, T = 3: seconds per step for each S, in interleaved rounds (so the VM's drift hits every S
-  alike), with each round's ratio to S = 1;
+Three measurements:
+- the jitted train step alone (train_step vmapped over the seed axis, the state donated) of configs/synthetic_t3.py's
+  model and optimiser on random 3200-d windows, batch 64 per seed, T = 3: seconds per step for each S, in
+  interleaved rounds (so the VM's drift hits every S alike), with each round's ratio to S = 1;
+- the same for configs/ur5_t3.py's image model on random 128x128 RGB windows, for S = 1 and the largest S
+  (vmapped, each convolution becomes a grouped one over the seeds);
 - whole training runs on the built-in world (train_and_evaluate for `epochs` epochs, validation and checkpoints
   included, into a temporary workdir), for S = 1 and the largest S: wall time and its ratio.
 Writes benchmarks/results/seeds_throughput.{json,md}.
@@ -20,25 +22,32 @@ import numpy as np
 
 from benchmarks.common import header, load_config, machine, time_calls, write_results
 from benchmarks.train_throughput import CONFIGS, FEATURE_DIM
+from plate_jax.envs import reacher
 from plate_jax.models import make_model
 from plate_jax.steps import create_train_states, seed_keys, seeds_step
 from plate_jax.training import train_and_evaluate
 
 BATCH = 64
+IMAGE = (128, 128, 3)  # the UR5 benchmark's frames
 
 
-def step_seconds(num_seeds: int, repeats: int) -> float:
-    config = load_config(CONFIGS / "synthetic_t3.py")
+def step_seconds(num_seeds: int, repeats: int, image: bool = False) -> float:
+    """Seconds per train step of S seeds: configs/synthetic_t3.py's model on 3200-d windows, or with `image`
+    configs/ur5_t3.py's on 128x128 RGB windows."""
+    config = load_config(CONFIGS / ("ur5_t3.py" if image else "synthetic_t3.py"))
     config.train.num_seeds = num_seeds
-    model = make_model(config, config.data.world.num_actions)
-    states = create_train_states(config, model, (FEATURE_DIM,), np.float32, total_steps=10_000)
+    obs_shape, obs_dtype = (IMAGE, np.uint8) if image else ((FEATURE_DIM,), np.float32)
+    model = make_model(config, len(reacher.ACTIONS) if image else config.data.world.num_actions)
+    states = create_train_states(config, model, obs_shape, obs_dtype, total_steps=10_000)
     _, keys = seed_keys(config)
     rng = np.random.default_rng(0)
-    seed_axis = (num_seeds,) if num_seeds > 1 else ()
-    batch = jax.device_put({
-        "obs": rng.standard_normal((*seed_axis, BATCH, 4, FEATURE_DIM), np.float32),
-        "actions": rng.integers(0, model.num_actions, (*seed_axis, BATCH, 3), dtype=np.int32),
-    })  # fmt: skip
+    shape = (*((num_seeds,) if num_seeds > 1 else ()), BATCH)
+    obs = (
+        rng.integers(0, 256, (*shape, 4, *IMAGE), np.uint8)
+        if image
+        else rng.standard_normal((*shape, 4, FEATURE_DIM), np.float32)
+    )
+    batch = jax.device_put({"obs": obs, "actions": rng.integers(0, model.num_actions, (*shape, 3), dtype=np.int32)})
     step = jax.jit(seeds_step, donate_argnums=0)
     box = [states]
 
@@ -74,6 +83,13 @@ def to_markdown(result: dict) -> str:
         ratios = " / ".join(f"{r[str(s)] / r['1']:.2f}x" for r in rounds)
         lines.append(f"| {s} | {np.median(times):.3f} ({min(times):.3f}-{max(times):.3f}) | "
                      + " / ".join(f"{t:.3f}" for t in times) + f" | {ratios} |")  # fmt: skip
+    image = result["image_rounds"]
+    lines += ["", f"The UR5 image model (configs/ur5_t3.py: the conv encoder), batch {BATCH} per seed of 4 random "
+              f"128x128 RGB frames, T = 3; {len(image)} interleaved rounds:", "",
+              "| seeds S | s per step, per round | time over S = 1, per round |", "| --- | --- | --- |"]  # fmt: skip
+    for s in image[0]:
+        lines.append(f"| {s} | " + " / ".join(f"{r[s]:.2f}" for r in image) + " | "
+                     + " / ".join(f"{r[s] / r['1']:.2f}x" for r in image) + " |")  # fmt: skip
     runs = result["runs"]
     lines += ["", f"Whole training runs on the built-in world ({result['epochs']} epochs, validation and checkpoints "
               "included):", "", "| seeds S | wall time | over S = 1 |", "| --- | --- | --- |"]  # fmt: skip
@@ -88,12 +104,17 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--epochs", type=int, default=10)
+    parser.add_argument("--image-rounds", type=int, default=2)
     args = parser.parse_args()
     seeds = sorted(set([1, *args.seeds]))
     rounds = [{str(s): step_seconds(s, args.repeats) for s in seeds} for _ in range(args.rounds)]
+    image_rounds = [
+        {str(s): step_seconds(s, args.repeats, image=True) for s in (1, seeds[-1])} for _ in range(args.image_rounds)
+    ]
     runs = {str(s): run_seconds(s, args.epochs) for s in (1, seeds[-1])}
     result = {"machine": machine(), "device": str(jax.devices()[0].device_kind), "repeats": args.repeats,
-              "seeds": seeds, "rounds": rounds, "epochs": args.epochs, "runs": runs}  # fmt: skip
+              "seeds": seeds, "rounds": rounds, "image_rounds": image_rounds, "epochs": args.epochs,
+              "runs": runs}  # fmt: skip
     write_results("seeds_throughput", result, to_markdown(result))
 
 
