@@ -4,16 +4,18 @@
 
 Three measurements:
 - the jitted train step alone (train_step vmapped over the seed axis, the state donated) of configs/synthetic_t3.py's
-  model and optimiser on random 3200-d windows, batch 64 per seed, T = 3: seconds per step for each S, in
-  interleaved rounds (so the VM's drift hits every S alike), with each round's ratio to S = 1;
-- the same for configs/ur5_t3.py's image model on random 128x128 RGB windows, for S = 1 and the largest S
-  (vmapped, each convolution becomes a grouped one over the seeds);
+  model and optimiser on random 3200-d windows, batch 64 per seed, T = 3: seconds per step for each S, and for the
+  largest S in chunks of one seed (train.seed_chunk = 1: a loop inside the step), in interleaved rounds (so the VM's
+  drift hits every S alike), with each round's ratio to S = 1;
+- the same for configs/ur5_t3.py's image model on random 128x128 RGB windows, for S = 1 and the largest S, vmapped
+  (each convolution becomes a grouped one over the seeds) and in chunks of one;
 - whole training runs on the built-in world (train_and_evaluate for `epochs` epochs, validation and checkpoints
   included, into a temporary workdir), for S = 1 and the largest S: wall time and its ratio.
 Writes benchmarks/results/seeds_throughput.{json,md}.
 """
 
 import argparse
+import functools
 import tempfile
 import time
 
@@ -31,11 +33,11 @@ BATCH = 64
 IMAGE = (128, 128, 3)  # the UR5 benchmark's frames
 
 
-def step_seconds(num_seeds: int, repeats: int, image: bool = False) -> float:
-    """Seconds per train step of S seeds: configs/synthetic_t3.py's model on 3200-d windows, or with `image`
-    configs/ur5_t3.py's on 128x128 RGB windows."""
+def step_seconds(num_seeds: int, repeats: int, image: bool = False, chunk: int = 0) -> float:
+    """Seconds per train step of S seeds, vmapped in chunks of `chunk` (0: all at once): configs/synthetic_t3.py's
+    model on 3200-d windows, or with `image` configs/ur5_t3.py's on 128x128 RGB windows."""
     config = load_config(CONFIGS / ("ur5_t3.py" if image else "synthetic_t3.py"))
-    config.train.num_seeds = num_seeds
+    config.train.update(num_seeds=num_seeds, seed_chunk=chunk)
     obs_shape, obs_dtype = (IMAGE, np.uint8) if image else ((FEATURE_DIM,), np.float32)
     model = make_model(config, len(reacher.ACTIONS) if image else config.data.world.num_actions)
     states = create_train_states(config, model, obs_shape, obs_dtype, total_steps=10_000)
@@ -48,7 +50,7 @@ def step_seconds(num_seeds: int, repeats: int, image: bool = False) -> float:
         else rng.standard_normal((*shape, 4, FEATURE_DIM), np.float32)
     )
     batch = jax.device_put({"obs": obs, "actions": rng.integers(0, model.num_actions, (*shape, 3), dtype=np.int32)})
-    step = jax.jit(seeds_step, donate_argnums=0)
+    step = jax.jit(functools.partial(seeds_step, chunk=chunk), donate_argnums=0)
     box = [states]
 
     def call():
@@ -68,8 +70,16 @@ def run_seconds(num_seeds: int, epochs: int) -> float:
         return time.perf_counter() - start
 
 
+def measured(seeds: list[int], repeats: int, image: bool = False) -> dict[str, float]:
+    """One round: seconds per step of each S (for images, S = 1 and the largest), and of the largest in chunks of 1."""
+    largest = seeds[-1]
+    times = {str(s): step_seconds(s, repeats, image) for s in ((1, largest) if image else seeds)}
+    times[f"{largest}, chunks of 1"] = step_seconds(largest, repeats, image, chunk=1)
+    return times
+
+
 def to_markdown(result: dict) -> str:
-    seeds, rounds = result["seeds"], result["rounds"]
+    rounds = result["rounds"]
     lines = [
         *header("Seeds as an axis: S seeds in one vmapped train step", result),
         f"The recipe's model (configs/synthetic_t3.py), batch {BATCH} per seed, T = 3, random 3200-d windows; "
@@ -78,9 +88,9 @@ def to_markdown(result: dict) -> str:
         "| seeds S | s per step, median of rounds (min-max) | per round | time over S = 1, per round |",
         "| --- | --- | --- | --- |",
     ]
-    for s in seeds:
-        times = [r[str(s)] for r in rounds]
-        ratios = " / ".join(f"{r[str(s)] / r['1']:.2f}x" for r in rounds)
+    for s in rounds[0]:
+        times = [r[s] for r in rounds]
+        ratios = " / ".join(f"{r[s] / r['1']:.2f}x" for r in rounds)
         lines.append(f"| {s} | {np.median(times):.3f} ({min(times):.3f}-{max(times):.3f}) | "
                      + " / ".join(f"{t:.3f}" for t in times) + f" | {ratios} |")  # fmt: skip
     image = result["image_rounds"]
@@ -107,10 +117,8 @@ def main() -> None:
     parser.add_argument("--image-rounds", type=int, default=2)
     args = parser.parse_args()
     seeds = sorted(set([1, *args.seeds]))
-    rounds = [{str(s): step_seconds(s, args.repeats) for s in seeds} for _ in range(args.rounds)]
-    image_rounds = [
-        {str(s): step_seconds(s, args.repeats, image=True) for s in (1, seeds[-1])} for _ in range(args.image_rounds)
-    ]
+    rounds = [measured(seeds, args.repeats) for _ in range(args.rounds)]
+    image_rounds = [measured(seeds, args.repeats, image=True) for _ in range(args.image_rounds)]
     runs = {str(s): run_seconds(s, args.epochs) for s in (1, seeds[-1])}
     result = {"machine": machine(), "device": str(jax.devices()[0].device_kind), "repeats": args.repeats,
               "seeds": seeds, "rounds": rounds, "image_rounds": image_rounds, "epochs": args.epochs,

@@ -68,6 +68,7 @@ def base_config() -> ml_collections.ConfigDict:
     c.train.num_epochs = 200  # paper
     c.train.batch_size = 64  # global batch, split over devices
     c.train.num_seeds = 1  # S independent seeds (config.seed, +1, ...) trained in one vmapped step
+    c.train.seed_chunk = 0  # seeds vmapped together: 0 = all S; k = chunks of k, one after another in the step
     c.train.learning_rate = 1e-4  # the peak learning rate (paper: 1e-4, constant)
     c.train.optimizer = "adam"  # adam (paper) | adamw: decoupled weight decay on the kernels
     c.train.weight_decay = 0.0  # adamw: the decay
@@ -200,4 +201,5 @@ def ur5_config(horizon: int) -> ml_collections.ConfigDict:
     c.train.augment_shift = 6  # without augmentation the encoder memorises the 100 training appearances
     c.train.augment_colour = True
     c.loss.state_weight = 0.1  # at 1.0 the image states collapse to one point and planning stays at the majority plan
+    c.train.seed_chunk = 1  # several seeds: vmapped, the convolutions become slower grouped ones on CPU (benchmarks/)
     return c

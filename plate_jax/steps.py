@@ -199,9 +199,14 @@ def eval_step(state: TrainState, batch: Batch) -> Metrics:
     return _sums(terms)
 
 
-def seeds_step(states: TrainState, batch: Batch, rngs: jax.Array) -> tuple[TrainState, Metrics]:
+def seeds_step(states: TrainState, batch: Batch, rngs: jax.Array, chunk: int = 0) -> tuple[TrainState, Metrics]:
     """train_step for every seed: vmapped over the leading seed axis of the states, the batch and the rngs [S]; for
-    one seed (a single key, no seed axis) train_step itself."""
+    one seed (a single key, no seed axis) train_step itself. chunk = k (train.seed_chunk) vmaps k seeds at a time,
+    the chunks one after another in the same step (unrolled: in a lax.map loop the conv encoder's step ran more than
+    30 times slower on XLA's CPU backend)."""
     if rngs.ndim == 0:
         return train_step(states, batch, rngs)
-    return jax.vmap(train_step)(states, batch, rngs)
+    if not chunk or chunk >= len(rngs):
+        return jax.vmap(train_step)(states, batch, rngs)
+    chunks = [jax.tree.map(lambda x, i=i: x[i : i + chunk], (states, batch, rngs)) for i in range(0, len(rngs), chunk)]
+    return jax.tree.map(lambda *parts: jnp.concatenate(parts), *[jax.vmap(train_step)(*part) for part in chunks])

@@ -158,6 +158,8 @@ def check_train(train: ml_collections.ConfigDict, num_devices: int) -> None:
     for name in AT_LEAST_ONE:
         if train[name] < 1:
             raise ValueError(f"config.train.{name} must be >= 1, got {train[name]}")
+    if train.seed_chunk < 0:
+        raise ValueError(f"config.train.seed_chunk must be >= 0 (0: all seeds vmapped at once), got {train.seed_chunk}")
     if train.select_on not in SELECTABLE:
         raise ValueError(f"config.train.select_on must be one of {SELECTABLE}, got {train.select_on!r}")
 
@@ -264,7 +266,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str | Path, d
     log = _Log(workdir, first_step(state))
     # One global-batch step for every seed: the dropout key depends on the seed and the step only, so no result
     # depends on the device count.
-    step_fn = jax.jit(seeds_step, donate_argnums=0)
+    step_fn = jax.jit(functools.partial(seeds_step, chunk=config.train.seed_chunk), donate_argnums=0)
 
     reaching = reaching_validation(config, data)
     horizon, start_time, trained = config.data.horizon, time.perf_counter(), 0

@@ -17,10 +17,12 @@ import ml_collections
 
 from plate_jax.config import base_config
 
-# Fields that may change between a run and its resume: its length, and how it is spread over devices and processes.
+# Fields that may change between a run and its resume: its length, and how it is spread over devices, processes
+# and seed chunks.
 RESUMABLE = (
     "train.num_epochs",
     "train.num_devices",
+    "train.seed_chunk",
     "distributed.coordinator_address",
     "distributed.num_processes",
     "distributed.process_id",

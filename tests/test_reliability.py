@@ -163,6 +163,7 @@ def test_a_damaged_step_asked_for_by_number_raises_and_latest_falls_back(tiny_ru
         ({"train.num_epochs": 0}, r"config.train.num_epochs must be >= 1, got 0"),
         ({"train.eval_every": 0}, r"config.train.eval_every must be >= 1, got 0"),
         ({"train.num_seeds": 0}, r"config.train.num_seeds must be >= 1, got 0"),
+        ({"train.seed_chunk": -1}, r"config.train.seed_chunk must be >= 0 \(0: all seeds vmapped at once\), got -1"),
         ({"train.keep_checkpoints": 0}, r"config.train.keep_checkpoints must be >= 1, got 0"),
         ({"train.log_every": -1}, r"config.train.log_every must be >= 1, got -1"),
         ({"train.eval_batch_size": 0}, r"config.train.eval_batch_size must be >= 1, got 0"),

@@ -1,5 +1,6 @@
 """Training: multi-device equals single-device, runs are deterministic, resumes are exact, kills lose nothing."""
 
+import functools
 import json
 import os
 import signal
@@ -18,6 +19,7 @@ from plate_jax import steps, training
 from plate_jax.data import load_datasets
 from plate_jax.data.pipeline import batches, device_split
 from plate_jax.models import make_model
+from plate_jax.steps import create_train_states
 from plate_jax.workdir import check_model, record_config, recorded_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -112,14 +114,32 @@ def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(cache_dir, tmp
     good = final_params(tmp_path)
     real_step = training.seeds_step
 
-    def poisoned(states, batch, rngs):
-        states, sums = real_step(states, batch, rngs)
+    def poisoned(states, batch, rngs, **options):
+        states, sums = real_step(states, batch, rngs, **options)
         return states, {**sums, "loss": sums["loss"] * np.nan}
 
     monkeypatch.setattr(training, "seeds_step", poisoned)
     with pytest.raises(training.TrainingDiverged, match=r"non-finite in epoch 3 .* last good checkpoint is step"):
         training.train_and_evaluate(tiny_config(cache_dir), tmp_path)
     chex.assert_trees_all_equal(final_params(tmp_path), good)
+
+
+def test_seed_chunks_compute_the_vmapped_step(cache_dir):
+    """train.seed_chunk = k trains the S seeds k at a time inside the one jitted step (a loop for k = 1, a chunk of
+    two and a remainder of one for k = 2 of 3 seeds): the states and sums of all S vmapped at once."""
+    config = tiny_config(cache_dir, **{"train.num_seeds": 3, "model.plate.num_layers": 1})
+    model = make_model(config, 10)
+    states = create_train_states(config, model, (16,), np.float32)
+    _, keys = steps.seed_keys(config)
+    rng = np.random.default_rng(0)
+    batch = {"obs": rng.standard_normal((3, 8, 4, 16), np.float32),
+             "actions": rng.integers(0, 10, (3, 8, 3), dtype=np.int32)}  # fmt: skip
+    step = {k: functools.partial(steps.seeds_step, chunk=k) for k in (0, 1, 2)}
+    vmapped = jax.jit(step[0])(states, batch, keys)
+    for k in (1, 2):
+        chunked = jax.jit(step[k])(states, batch, keys)
+        chex.assert_trees_all_close(chunked[0].params, vmapped[0].params, atol=1e-6)
+        chex.assert_trees_all_close(chunked[1], vmapped[1], rtol=1e-5)
 
 
 def test_sigkill_during_a_save_resumes_from_the_last_complete_checkpoint(tiny_run, cache_dir, tmp_path):
@@ -158,16 +178,20 @@ def test_sigkill_during_a_save_resumes_from_the_last_complete_checkpoint(tiny_ru
 
 
 def test_seeds_train_in_one_step_as_they_would_alone(tiny_run, cache_dir, tmp_path):
-    """num_seeds = 2: seed 0 is the run of config.seed 0, seed 1 that of config.seed 1, each with its own data order;
-    one checkpoint holds both, and a resumed run ends with the same parameters."""
+    """num_seeds = 2: seed 0 is the run of config.seed 0, seed 1 that of config.seed 1, each with its own data order
+    (also with seed_chunk = 1, single-seed steps one after another in the one step); one checkpoint holds both, and a
+    resumed run ends with the same parameters."""
     two = {"train.num_seeds": 2}
     results = training.train_and_evaluate(tiny_config(cache_dir, **two), tmp_path / "two")
     training.train_and_evaluate(tiny_config(cache_dir, **two, **{"train.num_epochs": 2}), tmp_path / "resumed")
     training.train_and_evaluate(tiny_config(cache_dir, **two), tmp_path / "resumed")
     chex.assert_trees_all_equal(final_params(tmp_path / "resumed"), final_params(tmp_path / "two"))
     training.train_and_evaluate(tiny_config(cache_dir, **{"seed": 1}), tmp_path / "seed1")
+    training.train_and_evaluate(tiny_config(cache_dir, **two, **{"train.seed_chunk": 1}), tmp_path / "looped")
     both, alone = final_params(tmp_path / "two"), [final_params(tiny_run[0]), final_params(tmp_path / "seed1")]
+    looped = final_params(tmp_path / "looped")
     for s in range(2):
         chex.assert_trees_all_close(steps.seed_slice(both, s), alone[s], atol=1e-5)
+        chex.assert_trees_all_close(steps.seed_slice(looped, s), alone[s], atol=1e-5)
     assert len(results["test"]["seeds"]) == 2
     assert results["test"]["sr"] == pytest.approx(np.mean([seed["sr"] for seed in results["test"]["seeds"]]))
