@@ -47,8 +47,9 @@ GOLDEN = Path(__file__).parent / "golden"
 
 def assert_matches_golden(results: dict, name: str) -> None:
     """results equal tests/golden/NAME.json: the results file of a tiny run as recorded when the behaviour was last
-    changed on purpose (floats to 1e-6 relative). To record new behaviour, run the test once with
-    PLATE_JAX_RECORD_GOLDEN=1 and say why in the commit."""
+    changed on purpose (floats to 1e-5 relative: XLA compiles for the host's CPU, and between two VMs the Platt-scaled
+    ECE of tiny_table_i moved by 1.3e-6 relative with the code unchanged). To record new behaviour, run the test once
+    with PLATE_JAX_RECORD_GOLDEN=1 and say why in the commit."""
     path = GOLDEN / f"{name}.json"
     if os.environ.get("PLATE_JAX_RECORD_GOLDEN"):
         path.write_text(json.dumps(results, indent=2) + "\n")
@@ -68,7 +69,7 @@ def _differences(actual, expected, where: str):
         for i, (a, e) in enumerate(zip(actual, expected, strict=False)):
             yield from _differences(a, e, f"{where}[{i}]")
     elif isinstance(expected, float) and isinstance(actual, int | float):
-        if not math.isclose(actual, expected, rel_tol=1e-6, abs_tol=1e-12):
+        if not math.isclose(actual, expected, rel_tol=1e-5, abs_tol=1e-12):
             yield f"{where}: {actual!r}, recorded {expected!r}"
     elif actual != expected:
         yield f"{where}: {actual!r}, recorded {expected!r}"
