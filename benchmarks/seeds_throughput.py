@@ -5,8 +5,8 @@
 Three measurements:
 - the jitted train step alone (train_step vmapped over the seed axis, the state donated) of configs/synthetic_t3.py's
   model and optimiser on random 3200-d windows, batch 64 per seed, T = 3: seconds per step for each S, and for the
-  largest S in chunks of one seed (train.seed_chunk = 1: a loop inside the step), in interleaved rounds (so the VM's
-  drift hits every S alike), with each round's ratio to S = 1;
+  largest S in chunks of one seed (train.seed_chunk = 1: one after another inside the step), in interleaved rounds
+  (so the VM's drift hits every S alike), with each round's ratio to S = 1;
 - the same for configs/ur5_t3.py's image model on random 128x128 RGB windows, for S = 1 and the largest S, vmapped
   (each convolution becomes a grouped one over the seeds) and in chunks of one;
 - whole training runs on the built-in world (train_and_evaluate for `epochs` epochs, validation and checkpoints

@@ -202,8 +202,8 @@ def eval_step(state: TrainState, batch: Batch) -> Metrics:
 def seeds_step(states: TrainState, batch: Batch, rngs: jax.Array, chunk: int = 0) -> tuple[TrainState, Metrics]:
     """train_step for every seed: vmapped over the leading seed axis of the states, the batch and the rngs [S]; for
     one seed (a single key, no seed axis) train_step itself. chunk = k (train.seed_chunk) vmaps k seeds at a time,
-    the chunks one after another in the same step (unrolled: in a lax.map loop the conv encoder's step ran more than
-    30 times slower on XLA's CPU backend)."""
+    the chunks one after another in the same step (unrolled: as a lax.map loop, the conv encoder's five-seed step did
+    not finish its compile and three calls in 10 minutes on XLA's CPU backend, against about 5 s a call unrolled)."""
     if rngs.ndim == 0:
         return train_step(states, batch, rngs)
     if not chunk or chunk >= len(rngs):

@@ -125,8 +125,8 @@ def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(cache_dir, tmp
 
 
 def test_seed_chunks_compute_the_vmapped_step(cache_dir):
-    """train.seed_chunk = k trains the S seeds k at a time inside the one jitted step (a loop for k = 1, a chunk of
-    two and a remainder of one for k = 2 of 3 seeds): the states and sums of all S vmapped at once."""
+    """train.seed_chunk = k trains the S seeds k at a time inside the one jitted step (one at a time for k = 1, a
+    chunk of two and a remainder of one for k = 2 of 3 seeds): the states and sums of all S vmapped at once."""
     config = tiny_config(cache_dir, **{"train.num_seeds": 3, "model.plate.num_layers": 1})
     model = make_model(config, 10)
     states = create_train_states(config, model, (16,), np.float32)
