@@ -22,9 +22,10 @@ the augmentation's shift (configs/ur5_t3.py since stop 42; since stops 44 and 45
 checkpoint on closed-loop success, and since stop 46 configs/ur5_t4.py trains 80 epochs: README, Table II), and test
 SR is over the offline windows of the 50 evaluation episodes (closed loop: evaluate.py, Table II). Each row, and the
 row it is paired with, trains into WORKDIR/<world>/<variant> (a finished run is reused, an unfinished one resumes),
-with one seed. Writes experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run this time
-(and a row's difference to a pair not run this time); the .md ends with each variant's validation SR minus its pair's
-over the worlds where both ran (the mean and the worst world: a lever's value is chosen across worlds).
+with one seed. Writes experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run this time,
+and the record of a row run again only as another's pair (that row names the pair's SRs it was paired with); the .md
+ends with each variant's validation SR minus its pair's over the worlds where both ran (the mean and the worst world: a
+lever's value is chosen across worlds).
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ WORLDS = {  # name: (config file, overrides)
 BASELINE = "round 2"  # every row's validation and test SR are paired with this row's, unless PAIRED_WITH says
 ROUND_3_NAME = "round 3: round 2 with action dropout 0.25"
 RECIPE = "the recipe: round 3 with the goal state in every token"
+STATES_AFTER_ACTIONS = "the recipe with the state head seeing a_t"
 ROUND_3 = {"train.action_dropout": 0.25, "model.plate.goal_input": False}  # both set: the UR5 configs have neither
 ROUND_2 = {**ROUND_3, "train.action_dropout": 0.0}
 ROUND_1 = {**ROUND_2, "model.encoder.hidden": 64, "model.encoder.state_dim": 32, "loss.state_weight": 1.0,
@@ -108,9 +110,10 @@ VARIANTS = {  # name: (config variant, overrides)
     "paper": ("paper", {}),
     "round 3 for 130 epochs": ("", {**ROUND_3, "train.num_epochs": 130}),  # at T = 4, as many steps as 100 at T = 3
     RECIPE: ("", {}),
+    STATES_AFTER_ACTIONS: ("", {"model.plate.state_sees_action": True}),
 }
-# Round 4's candidates change round 3: each is paired with it.
-PAIRED_WITH = dict.fromkeys(["round 3 for 130 epochs", RECIPE], ROUND_3_NAME)
+# Round 4's candidates change round 3: each is paired with it; round 5's change the recipe.
+PAIRED_WITH = {**dict.fromkeys(["round 3 for 130 epochs", RECIPE], ROUND_3_NAME), STATES_AFTER_ACTIONS: RECIPE}
 
 
 def baseline(variant: str) -> str | None:
@@ -176,6 +179,14 @@ def paired_differences(rows: dict[str, dict], runs: dict[str, dict]) -> None:
             row = rows[difference["method"]]
             row[f"{split}_sr_minus_baseline"] = difference["sr"]
             row[f"{split}_sr_minus_baseline_interval"] = difference["sr_interval"]
+            row[f"{split}_paired_sr"] = rows[baseline(difference["method"])][f"{split}_sr"]  # the pair in this pairing
+
+
+def recorded(earlier: dict | None, row: dict, pair_ran: bool) -> dict:
+    """What the table keeps of a row run this time: the new run where it was paired this time (or has no record
+    yet); else the earlier record, with the pairing it was recorded in (this run served as another row's pair, and
+    that row names the SRs it was paired with)."""
+    return row if pair_ran or earlier is None else earlier
 
 
 def validation_summary(rows: list[dict]) -> list[dict]:
@@ -185,7 +196,7 @@ def validation_summary(rows: list[dict]) -> list[dict]:
     differences: dict[str, dict[str, float]] = {}
     for r in rows:
         if (r["world"], baseline(r["variant"])) in val_sr:
-            paired = val_sr[r["world"], baseline(r["variant"])]
+            paired = r.get("val_paired_sr", val_sr[r["world"], baseline(r["variant"])])  # the pairing's own, if named
             differences.setdefault(r["variant"], {})[r["world"]] = r["val_sr"] - paired
     return [
         {"variant": variant, "paired_with": baseline(variant), "worlds": list(by_world),
@@ -210,8 +221,11 @@ def markdown_row(r: dict) -> str:
     steps = r.get("step_accuracy")  # rows run before the script measured it have none
     last = f"{100 * steps['last_after_right']:.1f} / {100 * steps['last_after_wrong']:.1f}" if steps else ""
     test_sr = f"{100 * r['test_sr']:.1f} [{100 * low:.1f}, {100 * high:.1f}]"
+    pair = baseline(r["variant"]) or ""
+    if "val_paired_sr" in r:  # the pair's SRs in this pairing, where its own row is another run
+        pair += f" ({100 * r['val_paired_sr']:.1f} / {100 * r['test_paired_sr']:.1f})"
     return (
-        f"| {r['world']} | {r['variant']} | {baseline(r['variant']) or ''} | {100 * r['val_sr']:.1f} "
+        f"| {r['world']} | {r['variant']} | {pair} | {100 * r['val_sr']:.1f} "
         f"| {val_difference} | {test_sr} | {test_difference} | {last} |"
     )
 
@@ -222,7 +236,9 @@ def to_markdown(rows: list[dict]) -> str:
         "",
         "Greedy planning, one seed, the checkpoint with the best validation SR. Test SR: value [95% bootstrap interval "
         "over test videos]; minus the paired row's (on validation and on test): the paired difference on the same "
-        "resamples of that split's videos. The recipe is chosen on validation SR, never on test.",
+        "resamples of that split's videos; where the paired row names two numbers, they are its validation / test "
+        "SR in that pairing (it ran again for it; its own row is its first run). The recipe is chosen on validation "
+        "SR, never on test.",
         "",
         "| world | variant | paired with | validation SR % | validation SR minus the paired row's, points | test SR % "
         "| test SR minus the paired row's, points | test accuracy % of the last step, after a right / a wrong step "
@@ -260,13 +276,14 @@ def main() -> None:
         for variant in variants:
             row_config(world, variant, args.root)
     for world in args.worlds:  # rows of other worlds and variants stay as an earlier run wrote them
-        runs = {}
+        fresh, runs = {}, {}
         for variant in variants:
             slug = re.sub(r"[^a-z0-9]+", "_", variant).strip("_")
-            row, runs[variant] = run(world, variant, args.workdir / world / slug, args.root)
-            rows[world, variant] = {**rows.get((world, variant), {}), **row}  # a pair not run keeps its difference
-            print(markdown_row(rows[world, variant]), flush=True)
-        paired_differences({v: rows[world, v] for v in runs}, runs)
+            fresh[variant], runs[variant] = run(world, variant, args.workdir / world / slug, args.root)
+            print(markdown_row(fresh[variant]), flush=True)
+        paired_differences(fresh, runs)
+        for variant, row in fresh.items():
+            rows[world, variant] = recorded(rows.get((world, variant)), row, pair_ran=baseline(variant) in runs)
     order = {key: i for i, key in enumerate((w, v) for w in WORLDS for v in VARIANTS)}
     rows = [rows[key] for key in sorted(rows, key=lambda key: order.get(key, len(order)))]
     RESULTS.mkdir(exist_ok=True)

@@ -42,13 +42,16 @@ def passes(model, variables, obs_BxNxO, actions_BxT):
     fed its own (open loop: position t sees s_1, s_hat_2.., s_hat_t, which T passes of the causal stack give)."""
     states = model.apply(variables, obs_BxNxO, obs_BxNxO[:, -1], method=model.encode)
     prev = jnp.concatenate([jnp.full_like(actions_BxT[:, :1], -1), actions_BxT[:, :-1]], 1)
-    inputs = states[:, :-1]
     goal = states[:, -1]  # f(o_g, o_g)
-    observed_next, observed_logits, _ = model.apply(variables, inputs, prev, goal, method=model.step)
+
+    def run_stack(inputs_BxTxS):
+        hidden, logits, _ = model.apply(variables, inputs_BxTxS, prev, goal, method=model.step)
+        return model.apply(variables, hidden, actions_BxT, method=model.next_state), logits
+
+    observed_next, observed_logits = run_stack(states[:, :-1])
     next_states, logits = observed_next, observed_logits
     for _ in range(actions_BxT.shape[1] - 1):
-        inputs = jnp.concatenate([states[:, :1], next_states[:, :-1]], 1)
-        next_states, logits, _ = model.apply(variables, inputs, prev, goal, method=model.step)
+        next_states, logits = run_stack(jnp.concatenate([states[:, :1], next_states[:, :-1]], 1))
     return {"states": states, "observed_next": observed_next, "observed_logits": observed_logits,
             "open_loop_next": next_states, "open_loop_logits": logits}  # fmt: skip
 

@@ -55,6 +55,7 @@ def base_config() -> ml_collections.ConfigDict:
     c.model.plate.state_inputs = "observed"  # the states s_2.. fed in training: observed f(o_t, o_g) (paper) or the
     #                                          model's own predictions, as planning feeds them
     c.model.plate.goal_input = False  # every token also carries the goal state s_g = f(o_g, o_g) (the paper's Fig. 2)
+    c.model.plate.state_sees_action = False  # the state head also reads a_t: the paper's g(s_{t+1} | s_t, a_t, s_g)
     c.model.ddn = ml_collections.ConfigDict()  # DDN's fields (models.ddn)
     c.model.ddn.hidden = 256  # hidden width of the policy and dynamics MLPs (two hidden layers each)
 

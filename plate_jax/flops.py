@@ -12,12 +12,14 @@ shape legend); I = O, or K with whitening onto K principal directions; G = 1 wit
     tokens      2 T ((1 + G) S + V) D              (token projection of concat(state, [goal state,] one-hot action))
     per layer   2 T (3 D D + D D + 2 D Fm)  +  4 T L D    (qkv, out, MLP; scores and weighted values over L keys)
     heads       2 T D (S + V)                      (state head, action head)
+with the state head seeing a_t (state_sees_action: Dense(D -> D) of the output plus a_t's embedding, GELU, then
+Dense(D -> S)) the heads are 2 T D (D + S + V);
 with L = T (the teacher-forced pass scores all T keys; the causal mask does not skip any); trained on predicted
 states (state_inputs = predicted), the transformer runs T times. Training adds the backward pass, twice the forward
 (input and weight gradients), except for the encoder's first layer, whose input is data (no input gradient; its
 layer norm's scale and offset are folded into its kernels: model.StateEncoder), and the whitening, which is fixed
 (forward only). Planning runs one encoder call on (o_1, o_g) and (o_g, o_g), then per beam and step one token through
-the stack with L = T cached keys.
+the stack with L = T cached keys (and a state seeing a_t through its last layer once for each of the V actions).
 """
 
 from __future__ import annotations
@@ -52,11 +54,13 @@ def _check(model: PlanningTransformer) -> None:
         raise ValueError(f"FLOPs are counted for the feature encoder (kind 'mlp'), not {model.encoder.kind!r}")
 
 
-def _token_flops(model: PlanningTransformer, num_keys: int) -> int:
-    """One token through the token projection, every block (attending over `num_keys` keys) and both heads."""
+def _token_flops(model: PlanningTransformer, num_keys: int, num_next_states: int = 1) -> int:
+    """One token through the token projection, every block (attending over `num_keys` keys), the action head and
+    the state head, for `num_next_states` actions a_t when the state head sees them."""
     d, m, s, v = model.d_model, model.mlp_dim, model.state_dim, model.num_actions
     per_layer = 2 * (3 * d * d + d * d + 2 * d * m) + 4 * num_keys * d
-    return 2 * ((1 + model.goal_input) * s + v) * d + model.num_layers * per_layer + 2 * d * (s + v)
+    state_head = 2 * d * d * model.state_sees_action + 2 * d * s * num_next_states
+    return 2 * ((1 + model.goal_input) * s + v) * d + model.num_layers * per_layer + 2 * d * v + state_head
 
 
 def _encoder_flops(model: PlanningTransformer, obs_dim: int, num_obs: int) -> tuple[int, int, int]:
@@ -84,4 +88,5 @@ def plan_flops(model: PlanningTransformer, obs_dim: int, horizon: int, beam_size
     per beam."""
     _check(model)
     encoder = sum(_encoder_flops(model, obs_dim, num_obs=2))
-    return encoder + horizon * beam_size * _token_flops(model, num_keys=horizon)
+    next_states = model.num_actions if model.state_sees_action else 1  # the state after each action, or one for all
+    return encoder + horizon * beam_size * _token_flops(model, num_keys=horizon, num_next_states=next_states)

@@ -30,9 +30,10 @@ def test_open_loop_passes_equal_decoding_on_the_models_own_states():
     prev = jnp.concatenate([jnp.full((4, 1), -1), actions[:, :-1]], 1)
     cache, state, nexts, logits = init_cache(MODEL, 4), out["states"][:, :1], [], []
     for t in range(3):
-        state, logits_t, cache = MODEL.apply(
+        hidden, logits_t, cache = MODEL.apply(
             variables, state, prev[:, t : t + 1], out["states"][:, -1], index=t, cache=cache, method=MODEL.step
         )
+        state = MODEL.apply(variables, hidden, actions[:, t : t + 1], method=MODEL.next_state)
         nexts.append(state)
         logits.append(logits_t)
     np.testing.assert_allclose(out["open_loop_next"], jnp.concatenate(nexts, 1), atol=1e-5)
@@ -62,13 +63,15 @@ def test_validation_summary_is_each_variants_mean_and_worst_difference_from_its_
         {"world": "c", "variant": recipe.ROUND_3_NAME, "val_sr": 0.40},
         {"world": "c", "variant": longer, "val_sr": 0.43},
         {"world": "a", "variant": longer, "val_sr": 0.99},  # no round 3 row on a: not compared
+        {"world": "d", "variant": recipe.ROUND_3_NAME, "val_sr": 0.60},  # its first run; another was paired:
+        {"world": "d", "variant": longer, "val_sr": 0.70, "val_paired_sr": 0.75},  # the pairing's own SR counts
     ]
     x, y, longer_row = recipe.validation_summary(rows)  # round 3 has no round 2 row on c: not compared
     assert (x["variant"], x["worlds"], y["variant"], y["worlds"]) == ("x", ["a", "b"], "y", ["b"])
     np.testing.assert_allclose([x["mean"], x["worst"], y["mean"], y["worst"]], [0.01, -0.02, 0.01, 0.01])
-    assert (longer_row["variant"], longer_row["worlds"]) == (longer, ["c"])
+    assert (longer_row["variant"], longer_row["worlds"]) == (longer, ["c", "d"])
     assert longer_row["paired_with"] == recipe.ROUND_3_NAME
-    np.testing.assert_allclose([longer_row["mean"], longer_row["worst"]], [0.03, 0.03])
+    np.testing.assert_allclose([longer_row["mean"], longer_row["worst"]], [-0.01, -0.05])
 
 
 def test_paired_differences_are_each_splits_sr_minus_the_baselines_on_its_own_windows():
@@ -82,10 +85,11 @@ def test_paired_differences_are_each_splits_sr_minus_the_baselines_on_its_own_wi
         "x": {"plans": {"val": np.concatenate([np.repeat(right, 4, 0), np.repeat(wrong, 4, 0)]),
                         "test": np.concatenate([np.repeat(right, 3, 0), np.repeat(wrong, 3, 0)])}},
     }  # fmt: skip
-    rows = {"round 2": {}, "x": {}}
+    rows = {"round 2": {"val_sr": 1.0, "test_sr": 0.0}, "x": {"val_sr": 0.5, "test_sr": 0.5}}
     recipe.paired_differences(rows, runs)
-    assert rows["round 2"] == {}
+    assert rows["round 2"] == {"val_sr": 1.0, "test_sr": 0.0}
     np.testing.assert_allclose([rows["x"]["val_sr_minus_baseline"], rows["x"]["test_sr_minus_baseline"]], [-0.5, 0.5])
+    assert (rows["x"]["val_paired_sr"], rows["x"]["test_paired_sr"]) == (1.0, 0.0)  # the pair's, in this pairing
     (val_low, val_high), (test_low, test_high) = (
         rows["x"]["val_sr_minus_baseline_interval"],
         rows["x"]["test_sr_minus_baseline_interval"],
@@ -103,12 +107,19 @@ def test_a_change_to_round_3_is_paired_with_round_3_and_a_pair_not_run_is_not_co
                   "data": data, "seed": 0},
         longer: {"plans": {"val": np.concatenate([right, wrong]), "test": np.concatenate([right, wrong])}},
     }  # fmt: skip
-    rows = {round_3: {"val_sr_minus_baseline": 0.1}, longer: {}}  # round 3's pair (round 2) did not run
+    rows = {round_3: {"val_sr": 1.0, "test_sr": 0.0}, longer: {}}  # round 3's pair (round 2) did not run
     recipe.paired_differences(rows, runs)
-    assert rows[round_3] == {"val_sr_minus_baseline": 0.1}
+    assert rows[round_3] == {"val_sr": 1.0, "test_sr": 0.0}
     np.testing.assert_allclose(
         [rows[longer]["val_sr_minus_baseline"], rows[longer]["test_sr_minus_baseline"]], [-0.5, 0.5]
     )
+
+
+def test_a_row_run_again_only_as_a_pair_keeps_its_first_record():
+    earlier, again = {"val_sr": 0.6, "val_sr_minus_baseline": 0.02}, {"val_sr": 0.62}
+    assert recipe.recorded(earlier, again, pair_ran=False) is earlier  # ran as another row's pair
+    assert recipe.recorded(earlier, again, pair_ran=True) is again  # paired again itself
+    assert recipe.recorded(None, again, pair_ran=False) is again
 
 
 def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name():

@@ -56,17 +56,29 @@ def test_hand_count_with_whitening_goal_states_and_predicted_states():
     assert plan_flops(RECIPE_SMALL, obs_dim=5, horizon=2, beam_size=3) == 2 * (45 + 36 + 16 + 2 * 3 * 192)
 
 
+def test_hand_count_with_the_state_head_seeing_actions():
+    # SMALL's counts, but the state head is Dense(4 -> 4), the action's embedding added (no product), Dense(4 -> 2):
+    # heads per token 4*4 + 4*2 + 4*3 = 36 multiply-adds, not 20; 2 tokens
+    flops = sample_flops(SMALL.clone(state_sees_action=True), obs_dim=5, horizon=2)
+    assert flops.transformer == 2 * (40 + 256 + 32 + 72)
+    # planning, K = 3: per beam and step the state for each of the 3 actions, Dense(4 -> 4) once and Dense(4 -> 2)
+    # three times: 20 + 48 + 16 + 64 + 16 + (16 + 3*8 + 12) = 216 multiply-adds
+    assert plan_flops(SMALL.clone(state_sees_action=True), obs_dim=5, horizon=2, beam_size=3) == 2 * (76 + 6 * 216)
+
+
 def model_named(name: str, horizon: int) -> PlanningTransformer:
     """The paper's model, or the recipe's (configs/crosstask_t3.py: whitening, the goal state in every token,
-    predicted states)."""
+    predicted states), with or without the state head seeing a_t."""
     if name == "paper":
         return PlanningTransformer(num_actions=105, max_len=horizon, dropout=0.0)
     model = make_model(load_config(CONFIGS / "crosstask_t3.py"), num_actions=105)
     assert (model.encoder.whiten, model.goal_input, model.state_inputs) == (128, True, "predicted")
-    return model
+    return model.clone(state_sees_action=name == "recipe, the state head seeing a_t")
 
 
-@pytest.mark.parametrize("name, horizon", [("paper", 3), ("paper", 4), ("recipe", 3)])
+@pytest.mark.parametrize(
+    "name, horizon", [("paper", 3), ("paper", 4), ("recipe", 3), ("recipe, the state head seeing a_t", 3)]
+)
 def test_matches_xla_count(name, horizon):
     """XLA counts every operation of the compiled program; the products dominate, so the two agree within 5%."""
     model = model_named(name, horizon)

@@ -49,22 +49,37 @@ def test_hidden_previous_actions_are_fed_as_the_bos_vector(setup):
     assert not np.allclose(logits_hidden[:, 2], logits_shown[:, 2])
 
 
-@pytest.mark.parametrize("goal_input", [False, True])
-def test_cached_decoding_equals_the_full_pass(setup, goal_input):
+@pytest.mark.parametrize("goal_input, state_sees_action", [(False, False), (True, False), (True, True)])
+def test_cached_decoding_equals_the_full_pass(setup, goal_input, state_sees_action):
     obs, actions, _ = setup
-    model = MODEL.clone(goal_input=goal_input)
+    model = MODEL.clone(goal_input=goal_input, state_sees_action=state_sees_action)
     params = model.init(jax.random.key(1), obs, actions)
     states, next_full, logits_full = model.apply(params, obs, actions)
     prev = jnp.concatenate([jnp.full((3, 1), -1), actions[:, :-1]], 1)
     cache, logits, nexts = init_cache(model, 3), [], []
     for t in range(4):
-        next_t, logits_t, cache = model.apply(
+        hidden_t, logits_t, cache = model.apply(
             params, states[:, t : t + 1], prev[:, t : t + 1], states[:, -1], index=t, cache=cache, method=model.step
         )
         logits.append(logits_t)
-        nexts.append(next_t)
+        nexts.append(model.apply(params, hidden_t, actions[:, t : t + 1], method=model.next_state))
     np.testing.assert_allclose(jnp.concatenate(logits, 1), logits_full, atol=1e-5)
     np.testing.assert_allclose(jnp.concatenate(nexts, 1), next_full, atol=1e-5)
+
+
+@pytest.mark.parametrize("state_sees_action", [False, True])
+def test_planning_steps_predict_the_state_after_each_action(setup, state_sees_action):
+    """plan_step's next state for action v is the teacher-forced pass's s_hat_2 when a_1 = v: one state for every
+    action with the action-blind head, a different one per action when the state head sees a_t."""
+    obs, actions, _ = setup
+    model = MODEL.clone(goal_input=True, state_sees_action=state_sees_action)
+    params = model.init(jax.random.key(1), obs, actions)
+    start_S, carry = model.apply(params, obs[0, 0], obs[0, -1], 1, 4, method=model.plan_start)
+    _, next_1xVxS, _ = model.apply(params, start_S[None], jnp.full((1,), -1), 0, carry, method=model.plan_step)
+    for v in (0, 3, 6):
+        _, next_full, _ = model.apply(params, obs[:1], actions[:1].at[0, 0].set(v))
+        np.testing.assert_allclose(next_1xVxS[0, v], next_full[0, 0], atol=1e-5)
+    assert np.allclose(next_1xVxS[0, 0], next_1xVxS[0, 3]) != state_sees_action
 
 
 def test_the_goal_state_enters_every_token_only_with_goal_input(setup):
@@ -77,10 +92,10 @@ def test_the_goal_state_enters_every_token_only_with_goal_input(setup):
     for goal_input in (False, True):
         model = MODEL.clone(goal_input=goal_input)
         params = model.init(jax.random.key(1), obs, actions)
-        (next_a, logits_a, _), (next_b, logits_b, _) = (
+        (hidden_a, logits_a, _), (hidden_b, logits_b, _) = (
             model.apply(params, states, prev, g, method=model.step) for g in goals
         )
-        assert np.allclose(logits_a, logits_b) != goal_input and np.allclose(next_a, next_b) != goal_input
+        assert np.allclose(logits_a, logits_b) != goal_input and np.allclose(hidden_a, hidden_b) != goal_input
 
 
 def test_state_encoder_is_a_layer_norm_and_dense_on_the_concatenated_pair():

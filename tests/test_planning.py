@@ -95,9 +95,10 @@ def plate_reference(model, params, obs_O, goal_O, actions):
     states, goal_1xS = start_S[None, None], goal_S[None]  # [1, 1, S], [1, S]
     prev, log_prob = jnp.array([[-1]]), 0.0
     for t, action in enumerate(actions):
-        next_states, logits, _ = model.apply(params, states, prev, goal_1xS, method=model.step)
+        hidden, logits, _ = model.apply(params, states, prev, goal_1xS, method=model.step)
         log_prob += jax.nn.log_softmax(logits[0, t])[action]
-        states = jnp.concatenate([states, next_states[:, t : t + 1]], 1)
+        next_state = model.apply(params, hidden[:, t : t + 1], jnp.array([[action]]), method=model.next_state)
+        states = jnp.concatenate([states, next_state], 1)
         prev = jnp.concatenate([prev, jnp.array([[action]])], 1)
     return float(log_prob), states[0]
 
@@ -113,11 +114,18 @@ def ddn_reference(model, params, obs_O, goal_O, actions):
     return float(log_prob), jnp.stack(states)
 
 
-@pytest.mark.parametrize("kind", ["plate", "plate with the goal state in every token", "ddn"])
+@pytest.mark.parametrize(
+    "kind", ["plate", "plate with the goal state in every token", "plate, states after a_t", "ddn"]
+)
 def test_exhaustive_beam_equals_brute_force_with_the_cached_decode(kind):
     """K >= V^T returns every plan, sorted; scores and states equal re-running the model on each whole prefix."""
-    models = {"plate": MODEL, "ddn": DDN(num_actions=3, hidden=16)}
-    model = models.get(kind) or MODEL.clone(goal_input=True)
+    models = {
+        "plate": MODEL,
+        "plate with the goal state in every token": MODEL.clone(goal_input=True),
+        "plate, states after a_t": MODEL.clone(goal_input=True, state_sees_action=True),  # the state head sees a_t
+        "ddn": DDN(num_actions=3, hidden=16),
+    }
+    model = models[kind]
     params = init(model)
     result = plan(model, params, OBS[:2, 0], OBS[:2, -1], horizon=3, beam_size=27)
     for i in range(2):
@@ -202,8 +210,9 @@ def next_log_probs(params, obs_O, goal_O, prefix):
     start_S, goal_S = MODEL.apply(params, jnp.stack([obs_O, goal_O])[None], goal_O[None], method=MODEL.encode)[0]
     states, goal_1xS, prev = start_S[None, None], goal_S[None], jnp.array([[-1, *prefix]])
     for t in range(len(prefix)):  # the predicted states of the prefix, step by step
-        next_states, _, _ = MODEL.apply(params, states, prev[:, : t + 1], goal_1xS, method=MODEL.step)
-        states = jnp.concatenate([states, next_states[:, t : t + 1]], 1)
+        hidden, _, _ = MODEL.apply(params, states, prev[:, : t + 1], goal_1xS, method=MODEL.step)
+        next_state = MODEL.apply(params, hidden[:, t : t + 1], prev[:, t + 1 : t + 2], method=MODEL.next_state)
+        states = jnp.concatenate([states, next_state], 1)
     _, logits, _ = MODEL.apply(params, states, prev, goal_1xS, method=MODEL.step)
     return jax.nn.log_softmax(logits[0, len(prefix)])
 

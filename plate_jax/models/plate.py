@@ -81,6 +81,8 @@ class PlanningTransformer(nn.Module):
     #                                 model's own s_hat_t, as planning feeds them
     goal_input: bool = False  # every token also carries s_g = f(o_g, o_g) (the paper's Fig. 2: the goal state is an
     #                           input to both the action and the state model), not only through s_t = f(o_t, o_g)
+    state_sees_action: bool = False  # the state head also reads a_t (the paper's g(s_{t+1} | s_t, a_t, s_g)): an MLP
+    #                                  of position t's output and an embedding of a_t; else Dense of the output alone
 
     def setup(self):
         if self.state_inputs not in ("observed", "predicted"):
@@ -94,6 +96,9 @@ class PlanningTransformer(nn.Module):
         self.pos_embed = self.param("pos_embed", nn.initializers.normal(0.02), (self.max_len, self.d_model))
         self.blocks = [Block(self.num_heads, self.mlp_dim, self.dropout) for _ in range(self.num_layers)]
         self.final_norm = nn.LayerNorm()
+        if self.state_sees_action:
+            self.state_hidden = nn.Dense(self.d_model)
+            self.action_embed = nn.Embed(self.num_actions, self.d_model)
         self.state_head = nn.Dense(self.state_dim)
         self.action_head = nn.Dense(self.num_actions)
 
@@ -122,14 +127,14 @@ class PlanningTransformer(nn.Module):
             noise_BxTxS = jax.random.normal(self.make_rng("dropout"), inputs_BxTxS.shape).at[:, 0].set(0.0)
             inputs_BxTxS = inputs_BxTxS + self.state_noise * noise_BxTxS
         goal_BxS = states_BxNxS[:, -1]  # f(o_{T+1}, o_g) = f(o_g, o_g)
-        next_BxTxS, logits_BxTxV, _ = self.step(inputs_BxTxS, prev_BxT, goal_BxS, deterministic=deterministic)
+        hidden_BxTxD, logits_BxTxV, _ = self.step(inputs_BxTxS, prev_BxT, goal_BxS, deterministic=deterministic)
+        next_BxTxS = self.next_state(hidden_BxTxD, actions_BxT)
         if self.state_inputs == "predicted":  # T - 1 more passes: position t then sees s_1, s_hat_2.., s_hat_t
             predicted_BxTxS = next_BxTxS
             for _ in range(actions_BxT.shape[1] - 1):
                 inputs_BxTxS = jnp.concatenate([states_BxNxS[:, :1], predicted_BxTxS[:, :-1]], 1)
-                predicted_BxTxS, logits_BxTxV, _ = self.step(
-                    inputs_BxTxS, prev_BxT, goal_BxS, deterministic=deterministic
-                )
+                hidden_BxTxD, logits_BxTxV, _ = self.step(inputs_BxTxS, prev_BxT, goal_BxS, deterministic=deterministic)
+                predicted_BxTxS = self.next_state(hidden_BxTxD, actions_BxT)
         return states_BxNxS, next_BxTxS, logits_BxTxV
 
     def encode(self, obs_BxNxO: jax.Array, goal_BxO: jax.Array) -> jax.Array:
@@ -140,7 +145,7 @@ class PlanningTransformer(nn.Module):
         self, states_BxQxS, prev_actions_BxQ, goal_BxS, *, index=0, cache: Cache | None = None, deterministic=True
     ):
         """Tokens at positions index..index+Q-1 (prev action -1 is BOS; the goal state enters them with goal_input):
-        next states, action logits, updated cache."""
+        the outputs [B, Q, D] (next_state reads them), action logits, updated cache."""
         onehot_BxQxV = jax.nn.one_hot(prev_actions_BxQ, self.num_actions)  # -1 -> the zero vector
         parts = [states_BxQxS, onehot_BxQxV]
         if self.goal_input:
@@ -152,7 +157,14 @@ class PlanningTransformer(nn.Module):
             x, layer_cache = block(x, index, None if cache is None else cache[layer], deterministic)
             new_cache.append(layer_cache)
         x = self.final_norm(x)
-        return self.state_head(x), self.action_head(x), (None if cache is None else new_cache)
+        return x, self.action_head(x), (None if cache is None else new_cache)
+
+    def next_state(self, hidden: jax.Array, actions: jax.Array | None) -> jax.Array:
+        """s_hat_{t+1} [..., S] from position t's output [..., D] and, with state_sees_action, the action a_t taken
+        there [...] (the two broadcast)."""
+        if not self.state_sees_action:
+            return self.state_head(hidden)
+        return self.state_head(nn.gelu(self.state_hidden(hidden) + self.action_embed(actions)))
 
     def plan_start(self, obs_O, goal_O, num_beams: int, horizon: int):
         """The planning interface (planning.py): s_1 = f(o_1, o_g), and the carry per beam: an empty cache of
@@ -163,12 +175,16 @@ class PlanningTransformer(nn.Module):
         return start_S, (init_cache(self, num_beams, horizon), jnp.broadcast_to(goal_S, (num_beams, len(goal_S))))
 
     def plan_step(self, states_KxS, prev_actions_K, index, carry: tuple[Cache, jax.Array]):
-        """One token per beam: the action logits and s_hat_{t+1} (the same whichever action is taken)."""
+        """One token per beam: the action logits and s_hat_{t+1} after each action (with state_sees_action; else the
+        same whichever action is taken)."""
         cache, goal_KxS = carry
-        next_Kx1xS, logits_Kx1xV, cache = self.step(
+        hidden_Kx1xD, logits_Kx1xV, cache = self.step(
             states_KxS[:, None], prev_actions_K[:, None], goal_KxS, index=index, cache=cache
         )
-        next_KxVxS = jnp.broadcast_to(next_Kx1xS, (len(states_KxS), self.num_actions, self.state_dim))
+        every_action_1xV = jnp.arange(self.num_actions)[None]  # [K, 1, D] and [1, V] broadcast to [K, V]
+        next_KxVxS = jnp.broadcast_to(
+            self.next_state(hidden_Kx1xD, every_action_1xV), (len(states_KxS), self.num_actions, self.state_dim)
+        )
         return logits_Kx1xV[:, 0], next_KxVxS, (cache, goal_KxS)
 
 
