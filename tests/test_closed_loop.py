@@ -138,6 +138,53 @@ def test_evaluate_writes_table_ii_for_a_tiny_trained_run(tmp_path):
     assert_matches_golden(results, "tiny_table_ii")  # every row and interval, as recorded (tests/golden)
 
 
+def test_several_seeds_report_each_seeds_closed_loop_success_their_mean_and_the_ensemble(tmp_path):
+    overrides = {
+        "data.source": "ur5", "data.ur5": dataclasses.asdict(SETUP), "model.encoder.kind": "conv",
+        "train.num_epochs": 1, "train.num_seeds": 2, "train.seed_chunk": 1, "eval.beam_sizes": (1, 2),
+        "eval.num_resamples": 100, "eval.num_examples": 1, "eval.ddn": False, "eval.readouts": False,
+    }  # fmt: skip
+    config = tiny_config(tmp_path / "cache", **overrides)
+    training.train_and_evaluate(config, tmp_path / "run")
+    results = evaluation.evaluate(config, tmp_path / "run")
+    rows, seeds = {row["method"]: row for row in results["methods"]}, results["seeds"]
+    assert set(seeds) == {"PlaTe, greedy", "PlaTe, beam 2", "PlaTe, beam 2, replanning after each step"}
+    # each seed's success is that seed's greedy plans run alone, on the same images and noise
+    episodes, appearances = ur5.evaluation_setup(SETUP, ENV, 3)
+    run_key = jax.random.fold_in(jax.random.key(config.seed), 7)
+    for s, entry in enumerate(seeds["PlaTe, greedy"]["per_seed"]):
+        one = planner.load_planner(tmp_path / "run", seed=s)
+        _, _, reached = closed_loop.run(
+            ENV, closed_loop.BeamPlanner(one.model), one.variables, episodes, appearances, run_key, horizon=3, size=32
+        )
+        assert entry["seed"] == s and entry["training"] == pytest.approx(float(np.mean(reached)))
+    for name, entry in seeds.items():
+        for key in ("training", "held_out"):
+            mean = np.mean([s[key] for s in entry["per_seed"]])
+            low, high = entry[key]["interval"]
+            assert entry[key]["mean"] == pytest.approx(mean) == pytest.approx(rows[name][key]) and low <= mean <= high
+    ensemble = planner.load_planner(tmp_path / "run")  # the seeds as one planner
+    _, _, reached = closed_loop.run(
+        ENV,
+        closed_loop.BeamPlanner(ensemble.model),
+        ensemble.variables,
+        episodes,
+        appearances,
+        run_key,
+        horizon=3,
+        size=32,
+    )
+    assert rows["PlaTe, ensemble of 2, greedy"]["training_episodes"] == np.asarray(reached, np.float64).tolist()
+    compared = {(c["method"], c["baseline"]): c for c in results["comparisons"]}
+    c = compared["PlaTe, ensemble of 2, greedy", "PlaTe, greedy"]
+    assert c["held_out"] == pytest.approx(
+        rows["PlaTe, ensemble of 2, greedy"]["held_out"] - rows["PlaTe, greedy"]["held_out"]
+    )
+    assert ("PlaTe, ensemble of 2, beam 2", "PlaTe, ensemble of 2, greedy") in compared
+    table = (tmp_path / "run" / "results.md").read_text().split("Each seed's success %")[1]
+    assert "| PlaTe, beam 2 | held-out | " in table
+
+
 def test_selecting_on_open_loop_success_keeps_the_checkpoint_whose_greedy_plans_reach_the_most_episodes(data, tmp_path):
     overrides = {
         "data.source": "ur5", "data.ur5": dataclasses.asdict(SETUP), "model.encoder.kind": "conv",

@@ -26,7 +26,8 @@ def run(
     checkpoint: str | int,
 ) -> dict:
     """Table II for PlaTe and DDN (or None): results.json's content, written with results.md and the figures. With
-    several seeds, a PlaTe or DDN row is the seeds' mean success on each episode."""
+    several seeds, a PlaTe or DDN row is the seeds' mean success on each episode, "seeds" holds each seed's success
+    and their mean with a Student-t interval across seeds, and the seeds' ensemble plans as one planner."""
     e, horizon, train = config.eval, config.data.horizon, data.train
     env, setup = reacher.ReacherConfig(**config.data.reacher), ur5.UR5Config(**config.data.ur5)
     k = max(e.beam_sizes)
@@ -39,6 +40,15 @@ def run(
         f"PlaTe, beam {k}": beam(plate, k),
         f"PlaTe, beam {k}, replanning after each step": beam(plate, k, replan=True),
     }
+    num_seeds = len(plate.seeds)
+    if num_seeds > 1:  # the seeds' action log-probabilities averaged inside the beam search: one plan per episode
+        model, variables = plate.ensemble
+        ensemble = f"PlaTe, ensemble of {num_seeds}"
+        planners[f"{ensemble}, greedy"] = [(closed_loop.BeamPlanner(model, 1), variables, False)]
+        planners[f"{ensemble}, beam {k}"] = [(closed_loop.BeamPlanner(model, k), variables, False)]
+        planners[f"{ensemble}, beam {k}, replanning after each step"] = [
+            (closed_loop.BeamPlanner(model, k), variables, True)
+        ]
     if ddn is not None:
         planners[f"DDN, beam {k}"] = beam(ddn, k)
         planners[f"DDN, beam {k}, replanning after each step"] = beam(ddn, k, replan=True)
@@ -55,7 +65,7 @@ def run(
     indices = metrics.resample_indices(setup.num_test_episodes, num_resamples=e.num_resamples, seed=config.seed)
     exact_random = f"Random, expected over all {len(reacher.ACTIONS)}^T plans (no execution noise)"
     rows = {name: {"method": name} for name in [*planners, exact_random, "Expert (true state)"]}
-    shown = {}
+    shown, seeds_rows = {}, {}
     for appearance_set in ("training", "held_out"):
         episodes, appearances = ur5.evaluation_setup(setup, env, horizon, held_out=appearance_set == "held_out")
         outcomes = {
@@ -71,7 +81,19 @@ def run(
         outcomes[exact_random] = [(None, None, closed_loop.random_success(env, episodes, horizon=horizon))]
         outcomes["Expert (true state)"] = [closed_loop.expert(env, episodes, run_key, horizon=horizon)]
         for name, seeds in outcomes.items():
-            success = np.mean([np.asarray(outcome[2], np.float64) for outcome in seeds], 0)
+            success_SxE = np.array([np.asarray(outcome[2], np.float64) for outcome in seeds])
+            success = success_SxE.mean(0)
+            if len(seeds) > 1:
+                per_seed = success_SxE.mean(1)
+                entry = seeds_rows.setdefault(
+                    name, {"per_seed": [{"seed": config.seed + s} for s in range(len(seeds))]}
+                )
+                for seed_row, value in zip(entry["per_seed"], per_seed, strict=True):
+                    seed_row[appearance_set] = float(value)
+                entry[appearance_set] = {
+                    "mean": float(per_seed.mean()),
+                    "interval": metrics.seed_interval(per_seed, e.level),
+                }
             rows[name][appearance_set] = float(success.mean())
             rows[name][f"{appearance_set}_episodes"] = success.tolist()  # for differences paired across runs
             resampled = np.array([success[i].mean() for i in indices])
@@ -84,18 +106,22 @@ def run(
         "success_radius": env.success_radius,
         "level": e.level,
         "methods": list(rows.values()),
-        "comparisons": comparisons(rows, k, indices, e.level),
+        "comparisons": comparisons(rows, k, indices, e.level, num_seeds),
     }
+    if seeds_rows:
+        results["seeds"] = seeds_rows
     tables.write(workdir, results, tables.table_ii(results), checkpoint)
     episodes, appearances, positions = shown["training"]
     figures.write_reaching(workdir, episodes, appearances, positions, setup.image_size, e.num_examples, checkpoint)
     return results
 
 
-def comparisons(rows: dict[str, dict], k: int, indices: list[np.ndarray], level: float) -> list[dict]:
-    """PlaTe's paired differences on the same episodes: beam k minus greedy, replanning minus beam k, and each
-    against DDN's same search and against the read-outs (the pairs whose rows exist)."""
+def comparisons(rows: dict[str, dict], k: int, indices: list[np.ndarray], level: float, num_seeds: int) -> list[dict]:
+    """PlaTe's paired differences on the same episodes: beam k minus greedy, replanning minus beam k, each against
+    DDN's same search and against the read-outs, and the ensemble against the seeds' mean and its own greedy plans
+    (the pairs whose rows exist)."""
     beam, replan = f"PlaTe, beam {k}", f"PlaTe, beam {k}, replanning after each step"
+    ensemble = f"PlaTe, ensemble of {num_seeds}"
     pairs = [
         (beam, "PlaTe, greedy"),
         (replan, beam),
@@ -103,6 +129,10 @@ def comparisons(rows: dict[str, dict], k: int, indices: list[np.ndarray], level:
         (replan, f"DDN, beam {k}, replanning after each step"),
         (beam, "Ridge read-out of (o_1, o_g), 16x16 pixels"),
         (beam, "MLP read-out of (o_1, o_g), 16x16 pixels"),
+        (f"{ensemble}, greedy", "PlaTe, greedy"),
+        (f"{ensemble}, beam {k}", beam),
+        (f"{ensemble}, beam {k}", f"{ensemble}, greedy"),
+        (f"{ensemble}, beam {k}, replanning after each step", replan),
     ]
     out = []
     for method, baseline in (pair for pair in pairs if pair[1] in rows):

@@ -58,7 +58,25 @@ def table_ii(results: dict) -> str:
         for row in results["comparisons"]:
             cells = [interval_cell(row, key, True) for key in ("training", "held_out")]
             lines.append(f"| {row['method']} | {row['baseline']} | {cells[0]} | {cells[1]} |")
+    if "seeds" in results:
+        lines += seed_table(results["seeds"], level, "success %", {"training": "training", "held-out": "held_out"})
     return "\n".join(lines) + "\n"
+
+
+def seed_table(seeds: dict, level: int, measure: str, columns: dict[str, str] | None = None) -> list[str]:
+    """Each seed's measure and the seeds' mean [Student-t interval across seeds], a row per planner (and per
+    {label: key} of columns, under an "appearances" column; None: the key "sr" alone)."""
+    ids = [seed["seed"] for seed in next(iter(seeds.values()))["per_seed"]]
+    head = ["method", *(["appearances"] if columns else []), *(f"seed {s}" for s in ids), "mean"]
+    lines = ["", f"Each seed's {measure}, and the seeds' mean [{level}% Student-t interval across seeds]:", "",
+             "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]  # fmt: skip
+    for name, entry in seeds.items():
+        for label, key in (columns or {None: "sr"}).items():
+            cells = [f"{100 * seed[key]:.2f}" for seed in entry["per_seed"]]
+            low, high = entry[key]["interval"]
+            mean = f"{100 * entry[key]['mean']:.2f} [{100 * low:.2f}, {100 * high:.2f}]"
+            lines.append("| " + " | ".join([name, *([label] if columns else []), *cells, mean]) + " |")
+    return lines
 
 
 def interval_cell(row: dict, key: str, signed: bool = False) -> str:
@@ -118,14 +136,7 @@ def table_i(results: dict) -> str:
     if "plan_probabilities" in results:
         lines += ["", plan_probability_table(results["plan_probabilities"], level)]
     if "seeds" in results:
-        lines += ["", f"Each seed's test SR %, and the seeds' mean [{level}% Student-t interval across seeds]:", ""]
-        seeds = [entry["seed"] for entry in next(iter(results["seeds"].values()))["per_seed"]]
-        lines += ["| method | " + " | ".join(f"seed {s}" for s in seeds) + " | mean |",
-                  "| --- | " + " | ".join("---" for _ in seeds) + " | --- |"]  # fmt: skip
-        for name, entry in results["seeds"].items():
-            low, high = entry["sr"]["interval"]
-            cells = " | ".join(f"{100 * m['sr']:.2f}" for m in entry["per_seed"])
-            lines.append(f"| {name} | {cells} | {100 * entry['sr']['mean']:.2f} [{100 * low:.2f}, {100 * high:.2f}] |")
+        lines += seed_table(results["seeds"], level, "test SR %")
     return "\n".join(lines) + "\n"
 
 
