@@ -135,7 +135,7 @@ def comparisons(rows: dict[str, dict], k: int, indices: list[np.ndarray], level:
         (f"{ensemble}, beam {k}, replanning after each step", replan),
     ]
     out = []
-    for method, baseline in (pair for pair in pairs if pair[1] in rows):
+    for method, baseline in (pair for pair in pairs if pair[0] in rows and pair[1] in rows):
         row = {"method": method, "baseline": baseline}
         for a in ("training", "held_out"):
             a_N, b_N = rows[method][f"{a}_episodes"], rows[baseline][f"{a}_episodes"]
