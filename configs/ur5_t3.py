@@ -5,10 +5,12 @@ by its greedy plans' success on 100 validation episodes in closed loop, and 50 e
     python train.py --config configs/ur5_t3.py --workdir workdirs/ur5_t3
     python evaluate.py --config configs/ur5_t3.py --workdir workdirs/ur5_t3
 
-The demonstrations are rendered on every load (about 40 s). Training takes 16 to 35 minutes on 2 CPU cores (the VM's
-speed varies); the evaluation trains DDN the same way, then runs every planner in closed loop (about 40 minutes).
-Expect 64% success for PlaTe (beam 10; 64% greedy, 72% replanning after each step), 54% for DDN (beam 10), 28% for
-the MLP read-out of the pixels and about 21% for a random plan, on training appearances (README, Table II).
+The demonstrations are rendered on every load (about 40 s). Training 80 epochs takes 35 to 70 minutes on 2 CPU cores
+(the VM's speed varies); the evaluation trains DDN the same way, then runs every planner in closed loop (about 35
+minutes). Expect 60% success for PlaTe (beam 10; 58% greedy, 72% replanning after each step), 62% for DDN (beam 10),
+24% for the MLP read-out of the pixels and about 21% for a random plan, on training appearances (README, Table II;
+one seed is noisy: five seeds, --config.train.num_seeds=5, give PlaTe 63.2% at beam 10 and 64.0% greedy as their
+mean, from 60 to 68% each).
 """
 
 from plate_jax.config import ur5_config
@@ -18,4 +20,5 @@ def get_config():
     config = ur5_config(horizon=3)
     config.train.augment_shift = 12  # validation SR 21.2 against 18.0 at 6 (README, "The recipe's ablation")
     config.train.select_on = "open_loop_success"  # the best checkpoint by its greedy plans on 100 validation episodes
+    config.train.num_epochs = 80  # five seeds' validation open-loop success: 65.6 % over epochs 45-80, 63.2 at 40
     return config

@@ -15,11 +15,11 @@ test): synthetic_t3/seed1 (another world seed), synthetic_t3/noisy (features.noi
 gap 5), synthetic_t3/tasks18 (18 tasks). On ur5_t3 and ur5_t4 (configs/ur5_t*.py, which have no recipe) the "round 2"
 row is plate_jax.config.ur5_config as it is (configs/ur5_t4.py until stop 45, configs/ur5_t3.py until stop 42), "with
 the recipe's optimiser" adds the feature recipe's AdamW, cosine schedule and label smoothing, "trained for 80 epochs"
-doubles the configured 40, "round 2 with the goal state in every token" adds round 4's lever, "round 2 with encoder
+doubles ur5_config's 40, "round 2 with the goal state in every token" adds round 4's lever, "round 2 with encoder
 hidden 256 and state 128" gives the image encoder the feature recipe's sizes, "round 2 with 32 keypoints" reads the
 image encoder's last feature map out as 32 spatial-softmax keypoints, "round 2 with shifts of up to 12 pixels" doubles
 the augmentation's shift (configs/ur5_t3.py since stop 42; since stops 44 and 45 both configs also pick their best
-checkpoint on closed-loop success, and since stop 46 configs/ur5_t4.py trains 80 epochs: README, Table II), and test
+checkpoint on closed-loop success, and since stops 46 and 52 both train 80 epochs: README, Table II), and test
 SR is over the offline windows of the 50 evaluation episodes (closed loop: evaluate.py, Table II). Each row, and the
 row it is paired with, trains into WORKDIR/<world>/<variant> (a finished run is reused, an unfinished one resumes),
 with one seed. Writes experiments/results/recipe.{json,md}, keeping the rows of worlds and variants not run this time,
@@ -59,7 +59,7 @@ WORLDS = {  # name: (config file, overrides)
     "synthetic_t3/tasks18": ("synthetic_t3", {"data.world.num_tasks": 18, "data.world.num_actions": 90}),
     "synthetic_t4/seed1": ("synthetic_t4", {"data.world.seed": 1, "data.features.seed": 1}),
     "synthetic_t4/noisy": ("synthetic_t4", {"data.features.noise": 4.5}),
-    "ur5_t3": ("ur5_t3", {"train.augment_shift": 6, "train.select_on": "sr"}),  # ur5_config, as ur5_t3.py to stop 42
+    "ur5_t3": ("ur5_t3", {"train.augment_shift": 6, "train.select_on": "sr", "train.num_epochs": 40}),  # to stop 42
     "ur5_t4": ("ur5_t4", {"train.select_on": "sr", "train.num_epochs": 40}),  # ur5_config, as ur5_t4.py to stop 44
 }
 # The recipe was chosen in four rounds, each on validation SR. Round 1 kept the paper's encoder (hidden 64, state
