@@ -1,6 +1,7 @@
 """PlaTe on the simulated UR5 reaching benchmark, T = 4: 100 rendered expert demonstrations (128x128 RGB, 7 actions),
-the image encoder with augmentation, the best checkpoint picked by its greedy plans' success on 100 validation
-episodes in closed loop, and 50 evaluation episodes in closed loop.
+the image encoder with augmentation (shifts of up to 6 pixels: T = 3's 12 lower validation open-loop success here),
+the best checkpoint picked by its greedy plans' success on 100 validation episodes in closed loop, and 50 evaluation
+episodes in closed loop.
 
     python train.py --config configs/ur5_t4.py --workdir workdirs/ur5_t4
     python evaluate.py --config configs/ur5_t4.py --workdir workdirs/ur5_t4
