@@ -75,6 +75,7 @@ def base_config() -> ml_collections.ConfigDict:
     c.train.weight_decay = 0.0  # adamw: the decay
     c.train.schedule = "constant"  # constant (paper) | cosine: linear warm-up, then cosine decay to 0
     c.train.warmup_epochs = 0  # cosine: epochs of linear warm-up
+    c.train.ema_decay = 0.0  # plan with a moving average of the parameters, of this decay per step (0: off)
     c.train.num_devices = 0  # data-parallel devices: 0 = all devices of all processes; N = the first N (one process)
     c.train.eval_every = 10  # validate (and offer the best checkpoint) every this many epochs
     c.train.select_on = "sr"  # the validation metric that picks the best checkpoint: sr | accuracy | miou |

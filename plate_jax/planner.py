@@ -197,7 +197,8 @@ def load_planner(workdir: str | Path, checkpoint: str | int = "best", *, seed: i
         saved = checkpoints.read(checkpoint)
     finally:
         checkpoints.close()
-    params, step = saved["params"], int(np.ravel(saved["step"])[0])
+    params = saved["ema_params"] if saved.get("ema_params") else saved["params"]  # as TrainState.planning_params
+    step = int(np.ravel(saved["step"])[0])
     _check_shapes(params, member, spec, obs_shape, obs_dtype, workdir, step)
     if num_seeds > 1 and seed is not None:
         model, params = member, jax.jit(lambda p: jax.tree.map(lambda x: x[seed], p))(params)  # one compile

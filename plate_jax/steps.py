@@ -7,6 +7,7 @@ are those of a single run.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -47,8 +48,28 @@ class Augmentation:
 
 
 class TrainState(train_state.TrainState):
+    """Flax's train state, with the loss weights, the augmentation and, with train.ema_decay, `ema_params`: the
+    parameters' exponential moving average, which validation, evaluation and load_planner plan with."""
+
     loss: LossWeights = struct.field(pytree_node=False, default=LossWeights())
     augmentation: Augmentation = struct.field(pytree_node=False, default=Augmentation())
+    ema_decay: float = struct.field(pytree_node=False, default=0.0)
+    ema_params: Any = None
+
+    @property
+    def planning_params(self):
+        """The parameters planning uses: the moving average with train.ema_decay, else the trained ones."""
+        return self.params if self.ema_params is None else self.ema_params
+
+
+def average_params(state: TrainState) -> TrainState:
+    """The moving average after a step: decay min(ema_decay, (1 + step) / (10 + step)), so the early average is not
+    held at the initialisation; a parameter that did not move keeps its exact value."""
+    if state.ema_params is None:
+        return state
+    decay = jnp.minimum(state.ema_decay, (1.0 + state.step) / (10.0 + state.step))
+    ema = jax.tree.map(lambda e, p: e + (1.0 - decay) * (p - e), state.ema_params, state.params)
+    return state.replace(ema_params=ema)
 
 
 def seed_keys(config: ml_collections.ConfigDict) -> tuple[jax.Array, jax.Array]:
@@ -81,6 +102,8 @@ def create_train_states(
             return jnp.broadcast_to(fitted[path[-1].key], x.shape) if path[-1].key in WHITENING else x
 
         states = states.replace(params=jax.tree_util.tree_map_with_path(fit, states.params))
+    if states.ema_params is not None:
+        states = states.replace(ema_params=states.params)
     return states
 
 
@@ -145,6 +168,8 @@ def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array, tota
         tx=make_optimizer(config.train, total_steps),
         loss=LossWeights(**config.loss),
         augmentation=augmentation,
+        ema_decay=t.ema_decay,
+        ema_params=params if t.ema_decay else None,
     )
 
 
@@ -165,7 +190,8 @@ def _sums(terms: dict[str, jax.Array]) -> Metrics:
 def train_step(
     state: TrainState, batch: Batch, rng: jax.Array, *, axis_name: str | None = None
 ) -> tuple[TrainState, Metrics]:
-    """One Adam step on a batch. With `axis_name`, gradients are averaged and metric sums added across that axis."""
+    """One optimiser step on a batch, then the moving average's (average_params). With `axis_name`, gradients are
+    averaged and metric sums added across that axis."""
     rng = jax.random.fold_in(rng, state.step)
     if axis_name is not None:
         rng = jax.random.fold_in(rng, jax.lax.axis_index(axis_name))
@@ -189,13 +215,13 @@ def train_step(
     if axis_name is not None:
         grads = jax.lax.pmean(grads, axis_name)
         sums = jax.lax.psum(sums, axis_name)
-    return state.apply_gradients(grads=grads), sums
+    return average_params(state.apply_gradients(grads=grads)), sums
 
 
 @jax.jit
 def eval_step(state: TrainState, batch: Batch) -> Metrics:
-    """Teacher-forced loss terms without dropout, as sums plus a count."""
-    _, terms = _loss_terms(state, state.params, batch, {}, True)
+    """Teacher-forced loss terms of the planning parameters without dropout, as sums plus a count."""
+    _, terms = _loss_terms(state, state.planning_params, batch, {}, True)
     return _sums(terms)
 
 

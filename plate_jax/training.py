@@ -69,10 +69,10 @@ def validate(state: TrainState, model, windows: PlanningSet, batch_size: int, re
     for batch in batches(windows, batch_size, seed=0, epoch=0, shuffle=False, drop_remainder=False):
         total = _add(total, eval_step(state, batch))
     result = normalise(total, windows.horizon)
-    greedy = planning.plan_set(model, {"params": state.params}, windows, batch_size=batch_size)
+    greedy = planning.plan_set(model, {"params": state.planning_params}, windows, batch_size=batch_size)
     result.update(metrics.compute(greedy, windows.actions))
     if reaching is not None:
-        result["open_loop_success"] = reaching(model, {"params": state.params})
+        result["open_loop_success"] = reaching(model, {"params": state.planning_params})
     return result
 
 
@@ -160,6 +160,8 @@ def check_train(train: ml_collections.ConfigDict, num_devices: int) -> None:
             raise ValueError(f"config.train.{name} must be >= 1, got {train[name]}")
     if train.seed_chunk < 0:
         raise ValueError(f"config.train.seed_chunk must be >= 0 (0: all seeds vmapped at once), got {train.seed_chunk}")
+    if not 0 <= train.ema_decay < 1:
+        raise ValueError(f"config.train.ema_decay must lie in [0, 1) (0: off), got {train.ema_decay}")
     if train.select_on not in SELECTABLE:
         raise ValueError(f"config.train.select_on must be one of {SELECTABLE}, got {train.select_on!r}")
 

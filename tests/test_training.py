@@ -195,3 +195,50 @@ def test_seeds_train_in_one_step_as_they_would_alone(tiny_run, cache_dir, tmp_pa
         chex.assert_trees_all_close(steps.seed_slice(looped, s), alone[s], atol=1e-5)
     assert len(results["test"]["seeds"]) == 2
     assert results["test"]["sr"] == pytest.approx(np.mean([seed["sr"] for seed in results["test"]["seeds"]]))
+
+
+def test_the_moving_average_follows_its_decay_and_keeps_parameters_that_did_not_move():
+    """average_params after a step: decay (1 + step) / (10 + step) early, ema_decay once that is larger."""
+    import jax.numpy as jnp
+    import optax
+
+    start = {"w": jnp.array([0.0, 1.0]), "frozen": jnp.array([0.3])}
+    state = steps.TrainState.create(apply_fn=None, params=start, tx=optax.sgd(1.0), ema_decay=0.9, ema_params=start)
+    grads = {"w": jnp.array([1.0, -1.0]), "frozen": jnp.array([0.0])}
+    for step, decay in [(0, 2 / 11), (1000, 0.9)]:
+        moved = steps.average_params(state.replace(step=step).apply_gradients(grads=grads))
+        expected = np.array([0.0, 1.0]) + (1 - decay) * np.array([-1.0, 1.0])
+        np.testing.assert_allclose(moved.ema_params["w"], expected, rtol=1e-6)
+        assert float(moved.ema_params["frozen"][0]) == np.float32(0.3)
+        chex.assert_trees_all_equal(moved.planning_params, moved.ema_params)
+    assert steps.average_params(state.replace(ema_params=None)).planning_params is start
+
+
+def test_the_moving_average_trains_as_without_it_resumes_exactly_and_is_what_is_planned_with(
+    tiny_run, cache_dir, tmp_path
+):
+    """train.ema_decay leaves the trained parameters those of the run without it; a resumed run ends with the same
+    average; validation, the results and load_planner plan with the average."""
+    from plate_jax import load_planner
+    from plate_jax.checkpointing import Checkpoints
+
+    ema = {"train.ema_decay": 0.5}
+    results = training.train_and_evaluate(tiny_config(cache_dir, **ema), tmp_path / "ema")
+    training.train_and_evaluate(tiny_config(cache_dir, **ema, **{"train.num_epochs": 2}), tmp_path / "resumed")
+    training.train_and_evaluate(tiny_config(cache_dir, **ema), tmp_path / "resumed")
+    chex.assert_trees_all_equal(final_params(tmp_path / "ema"), final_params(tiny_run[0]))
+    checkpoints = [Checkpoints(tmp_path / run / "checkpoints") for run in ("ema", "resumed")]
+    (latest, resumed), best = [c.read("latest") for c in checkpoints], checkpoints[0].read("best")
+    for c in checkpoints:
+        c.close()
+    chex.assert_trees_all_equal(resumed["ema_params"], latest["ema_params"])
+    difference = jax.tree.map(lambda a, b: np.abs(a - b).max(), latest["ema_params"], latest["params"])
+    assert max(jax.tree.leaves(difference)) > 1e-3  # the average is not the parameters
+    chex.assert_trees_all_equal(load_planner(tmp_path / "ema").variables["params"], best["ema_params"])
+    config = tiny_config(cache_dir)  # no average: validate plans with the parameters it is given
+    data = load_datasets(config.data)
+    model = make_model(config, data.train.num_actions)
+    state = create_train_states(config, model, data.train.obs_shape, data.train.obs.dtype)
+    averaged = training.validate(state.replace(params=best["ema_params"]), model, data.test, 1024)
+    assert averaged == pytest.approx(results["test"])
+    assert training.validate(state.replace(params=best["params"]), model, data.test, 1024)["loss"] != averaged["loss"]

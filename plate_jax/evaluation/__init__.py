@@ -130,4 +130,4 @@ def trained_ddn(config: ml_collections.ConfigDict, workdir: Path, data: Datasets
 
 def trained(model, states: TrainState) -> Trained:
     """The planner, each seed's variables and the step of restored train states."""
-    return Trained(model, [{"params": state.params} for state in unstack(states)], first_step(states))
+    return Trained(model, [{"params": state.planning_params} for state in unstack(states)], first_step(states))
