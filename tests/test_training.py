@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from tiny import TINY, final_params, tiny_config
 
-from plate_jax import steps, training
+from plate_jax import evaluation, steps, training
 from plate_jax.data import load_datasets
 from plate_jax.data.pipeline import batches, device_split
 from plate_jax.models import make_model
@@ -242,3 +242,7 @@ def test_the_moving_average_trains_as_without_it_resumes_exactly_and_is_what_is_
     averaged = training.validate(state.replace(params=best["ema_params"]), model, data.test, 1024)
     assert averaged == pytest.approx(results["test"])
     assert training.validate(state.replace(params=best["params"]), model, data.test, 1024)["loss"] != averaged["loss"]
+    raw = evaluation.restore(config, model, data, tmp_path / "ema", "best")  # ema_decay 0: the trained parameters
+    chex.assert_trees_all_equal(raw.planning_params, best["params"])
+    with pytest.raises(ValueError, match="holds no moving average"):
+        evaluation.restore(tiny_config(cache_dir, **ema), model, data, tiny_run[0], "best")

@@ -20,7 +20,7 @@ from plate_jax.models import Trained, make_model
 from plate_jax.reports import checkpoint_suffix, tables
 from plate_jax.steps import TrainState, create_train_states, first_step, unstack
 from plate_jax.training import train_and_evaluate
-from plate_jax.workdir import check_model, check_split
+from plate_jax.workdir import check_model, check_split, recorded_config
 
 
 def evaluate(
@@ -104,14 +104,22 @@ def check_eval(e: ml_collections.ConfigDict) -> None:
 
 
 def restore(config, model, data: Datasets, workdir: Path, checkpoint: str | int) -> TrainState:
-    """The train states ([S, ...] for several seeds) of `checkpoint` ('best', 'latest' or a step) in workdir."""
+    """The train states ([S, ...] for several seeds) of `checkpoint` ('best', 'latest' or a step) in workdir. A run
+    trained with train.ema_decay plans with its moving average; evaluated with train.ema_decay 0, the average is
+    dropped and the trained parameters plan: the same run without the average."""
     check_model(config, workdir)
-    target = create_train_states(config, model, data.train.obs_shape, data.train.obs.dtype)
+    trained = config.copy_and_resolve_references()
+    trained.train.ema_decay = recorded_config(workdir).train.ema_decay
+    if config.train.ema_decay and not trained.train.ema_decay:
+        raise ValueError(f"{workdir} was trained without train.ema_decay, so it holds no moving average to plan with: "
+                         "evaluate it with train.ema_decay = 0")  # fmt: skip
+    target = create_train_states(trained, model, data.train.obs_shape, data.train.obs.dtype)
     checkpoints = Checkpoints(workdir / "checkpoints", reader=True)
     try:
-        return checkpoints.restore(checkpoint, target)
+        states = checkpoints.restore(checkpoint, target)
     finally:
         checkpoints.close()
+    return states if config.train.ema_decay else states.replace(ema_params=None)
 
 
 def trained_ddn(config: ml_collections.ConfigDict, workdir: Path, data: Datasets) -> Trained:
