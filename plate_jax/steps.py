@@ -190,8 +190,8 @@ def _sums(terms: dict[str, jax.Array]) -> Metrics:
 def train_step(
     state: TrainState, batch: Batch, rng: jax.Array, *, axis_name: str | None = None
 ) -> tuple[TrainState, Metrics]:
-    """One optimiser step on a batch, then the moving average's (average_params). With `axis_name`, gradients are
-    averaged and metric sums added across that axis."""
+    """One optimiser step on a batch, then the moving average's update (average_params). With `axis_name`, gradients
+    are averaged and metric sums added across that axis."""
     rng = jax.random.fold_in(rng, state.step)
     if axis_name is not None:
         rng = jax.random.fold_in(rng, jax.lax.axis_index(axis_name))
