@@ -5,6 +5,9 @@ The runs must share their episodes and resamples: the same horizon, number of ep
 
     python -m experiments.ur5_closed_loop --runs "NAME=WORKDIR" ...
 
+WORKDIR may also name another checkpoint's Table II, WORKDIR/results_latest.json or results_STEP.json (what
+`evaluate.py --checkpoint latest|STEP` writes).
+
 Writes experiments/results/ur5_closed_loop.{json,md}, keeping the rows of runs not given this time that were paired
 with the same first run.
 """
@@ -23,8 +26,9 @@ APPEARANCES = ("training", "held_out")
 
 
 def load(workdir: Path) -> dict:
-    """A run's Table II with the episodes' seed, or an error naming what is missing."""
-    path = workdir / "results.json"
+    """A run's Table II (WORKDIR/results.json, or the results file given) with the episodes' seed, or an error
+    naming what is missing."""
+    path, workdir = (workdir, workdir.parent) if workdir.suffix == ".json" else (workdir / "results.json", workdir)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no Table II; run evaluate.py on {workdir}")
     results = json.loads(path.read_text())

@@ -14,6 +14,7 @@ from experiments import parse_runs, recipe, ur5_closed_loop, ur5_states
 from plate_jax.config import synthetic_config, ur5_config
 from plate_jax.models import PlanningTransformer
 from plate_jax.models.plate import init_cache
+from plate_jax.workdir import record_config
 
 MODEL = PlanningTransformer(num_actions=5, max_len=3, d_model=32, num_layers=2, num_heads=4, mlp_dim=64, dropout=0.0)
 
@@ -190,6 +191,10 @@ def test_ur5_closed_loop_pairs_each_plate_row_with_the_first_runs_on_the_same_ep
     (tmp_path / "results.json").write_text(json.dumps({"methods": [{"method": "PlaTe, greedy", "training": 0.5}]}))
     with pytest.raises(ValueError, match=f"{tmp_path / 'results.json'}: not a Table II with per-episode"):
         ur5_closed_loop.load(tmp_path)
+    (tmp_path / "results_latest.json").write_text(json.dumps(first))  # another checkpoint's Table II, named
+    record_config(ur5_config(horizon=3), tmp_path)
+    latest = ur5_closed_loop.load(tmp_path / "results_latest.json")  # its config is the workdir's
+    assert latest["methods"] == json.loads(json.dumps(first["methods"])) and latest["seed"] == ur5_config(3).seed
 
 
 def test_ur5_closed_loop_keeps_earlier_runs_paired_with_the_same_first_run():
