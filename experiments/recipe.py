@@ -60,7 +60,10 @@ WORLDS = {  # name: (config file, overrides)
     "synthetic_t4/seed1": ("synthetic_t4", {"data.world.seed": 1, "data.features.seed": 1}),
     "synthetic_t4/noisy": ("synthetic_t4", {"data.features.noise": 4.5}),
     "ur5_t3": ("ur5_t3", {"train.augment_shift": 6, "train.select_on": "sr", "train.num_epochs": 40}),  # to stop 42
-    "ur5_t4": ("ur5_t4", {"train.select_on": "sr", "train.num_epochs": 40}),  # ur5_config, as ur5_t4.py to stop 44
+    "ur5_t4": (  # ur5_config, as ur5_t4.py to stop 44
+        "ur5_t4",
+        {"train.select_on": "sr", "train.num_epochs": 40, "model.plate.state_sees_action": False},
+    ),
 }
 # The recipe was chosen in four rounds, each on validation SR. Round 1 kept the paper's encoder (hidden 64, state
 # 32, state weight 1) and chose whitening, predicted states, weight decay, the cosine schedule and label smoothing

@@ -1,5 +1,6 @@
 """The experiments' own computations: the UR5 state probe's open-loop passes and its linear probe, the recipe's
-validation summary, its paired differences and its rows' configs, and the UR5 runs' closed-loop pairing."""
+validation summary, its paired differences and its rows' configs, the UR5 runs' closed-loop pairing and their
+means over seeds."""
 
 import json
 from pathlib import Path
@@ -10,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import parse_runs, recipe, ur5_closed_loop, ur5_states
+from experiments import parse_runs, recipe, ur5_across_seeds, ur5_closed_loop, ur5_states
 from plate_jax.config import synthetic_config, ur5_config
 from plate_jax.models import PlanningTransformer
 from plate_jax.models.plate import init_cache
@@ -153,6 +154,8 @@ def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name
     assert ur5_t4_round_2 == ur5_config(4).to_dict()
     configured_t4 = recipe.config_module("ur5_t4").get_config().to_dict()
     assert configured_t4["train"].pop("select_on") == "open_loop_success"  # since stop 45
+    plate_fields = configured_t4["model"]["plate"], ur5_t4_round_2["model"]["plate"]
+    assert [fields.pop("state_sees_action") for fields in plate_fields] == [True, False]  # since stop 60
     assert configured_t4["train"].pop("num_epochs") == 80 and ur5_t4_round_2["train"].pop("num_epochs") == 40  # stop 46
     assert ur5_t4_round_2["train"].pop("select_on") == "sr" and ur5_t4_round_2 == configured_t4
     configured = recipe.config_module("ur5_t3").get_config().to_dict()
@@ -204,6 +207,34 @@ def test_ur5_closed_loop_keeps_earlier_runs_paired_with_the_same_first_run():
     assert ur5_closed_loop.merged(earlier, rows) == [row("a"), row("a", "PlaTe, beam 2"), row("old"),
                                                      row("b", "PlaTe, beam 2")]  # fmt: skip
     assert ur5_closed_loop.merged([row("c"), row("old")], rows) == rows  # paired with another first run: dropped
+
+
+def test_ur5_across_seeds_is_each_rows_mean_over_runs_with_a_student_t_interval_and_skips_a_row_one_run_lacks():
+    def table_ii(seed, plate, ddn, methods=("PlaTe, beam 2", "DDN, beam 2")):
+        cell = lambda value: {"training": value, "training_interval": (0.0, 1.0), "held_out": value / 2,  # noqa: E731
+                              "held_out_interval": (0.0, 0.5)}  # fmt: skip
+        rows = [{"method": m, **cell(v)} for m, v in zip(methods, (plate, ddn), strict=True)]
+        comparisons = [{"method": methods[0], "baseline": methods[1], **cell(plate - ddn)}]
+        return {"horizon": 4, "episodes": 50, "level": 0.95, "seed": seed, "methods": rows, "comparisons": comparisons}
+
+    runs = {"s0": table_ii(0, 0.5, 0.6), "s1": table_ii(1, 0.6, 0.5), "s2": table_ii(2, 0.7, 0.4)}
+    summary = ur5_across_seeds.summarise(runs)
+    assert [r["method"] for r in summary["methods"]] == ["PlaTe, beam 2", "DDN, beam 2"]
+    assert summary["seeds"] == [0, 1, 2]
+    (difference,) = summary["comparisons"]
+    assert difference["baseline"] == "DDN, beam 2" and difference["training"] == pytest.approx(0.1)
+    low, high = difference["training_interval"]  # differences -0.1, 0.1, 0.3: sd 0.2, t(0.975, 2) = 4.303
+    assert (low + high) / 2 == pytest.approx(0.1) and high - low == pytest.approx(2 * 4.303 * 0.2 / np.sqrt(3), 1e-3)
+    assert difference["held_out"] == pytest.approx(0.05)
+    assert difference["training_runs"][2]["training"] == pytest.approx(0.3)  # each run's own cell, kept
+    runs["s3"] = table_ii(3, 0.5, 0.5, methods=("PlaTe, beam 2", "Random"))  # no DDN row, no DDN pair
+    summary = ur5_across_seeds.summarise(runs)
+    assert [r["method"] for r in summary["methods"]] == ["PlaTe, beam 2"] and summary["comparisons"] == []
+    assert "| PlaTe, beam 2 | held-out | 25.00 [0.00, 50.00] |" in ur5_across_seeds.markdown(summary)
+    with pytest.raises(ValueError, match="distinct seeds, got seeds \\[0, 0\\]"):
+        ur5_across_seeds.summarise({"a": table_ii(0, 0.5, 0.5), "b": table_ii(0, 0.5, 0.5)})
+    with pytest.raises(ValueError, match="run 'b' does not share 'a'"):
+        ur5_across_seeds.summarise({"a": table_ii(0, 0.5, 0.5), "b": {**table_ii(1, 0.5, 0.5), "horizon": 3}})
 
 
 def test_runs_on_the_command_line_keep_their_order_and_a_name_may_hold_an_equals_sign(tmp_path, capsys):
