@@ -10,7 +10,8 @@ The demonstrations are rendered on every load (about 40 s). Training 80 epochs t
 (the VM's speed varies); the evaluation trains DDN the same way, then runs every planner in closed loop (30 to 100
 minutes). Expect 52% success for PlaTe (beam 10; 52% greedy, 64% replanning after each step), 48% for DDN (beam 10;
 one seed: 60% on another VM), 16% for the MLP read-out of the pixels and about 13% for a random plan, on training
-appearances (README, Table II). Over five seeds (config.seed 0 to 4) PlaTe's beam 10 averages 52% and DDN's 55%.
+appearances (README, Table II). Over five seeds (config.seed 0 to 4) PlaTe's beam 10 averages 52% and DDN's 55%;
+the five planned as one ensemble each (python -m experiments.seed_ensemble), 58% and 64%.
 """
 
 from plate_jax.config import ur5_config

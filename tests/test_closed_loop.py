@@ -142,13 +142,14 @@ def test_several_seeds_report_each_seeds_closed_loop_success_their_mean_and_the_
     overrides = {
         "data.source": "ur5", "data.ur5": dataclasses.asdict(SETUP), "model.encoder.kind": "conv",
         "train.num_epochs": 1, "train.num_seeds": 2, "train.seed_chunk": 1, "eval.beam_sizes": (1, 2),
-        "eval.num_resamples": 100, "eval.num_examples": 1, "eval.ddn": False, "eval.readouts": False,
+        "eval.num_resamples": 100, "eval.num_examples": 1, "eval.readouts": False,
     }  # fmt: skip
     config = tiny_config(tmp_path / "cache", **overrides)
     training.train_and_evaluate(config, tmp_path / "run")
     results = evaluation.evaluate(config, tmp_path / "run")
     rows, seeds = {row["method"]: row for row in results["methods"]}, results["seeds"]
-    assert set(seeds) == {"PlaTe, greedy", "PlaTe, beam 2", "PlaTe, beam 2, replanning after each step"}
+    assert set(seeds) == {"PlaTe, greedy", "PlaTe, beam 2", "PlaTe, beam 2, replanning after each step",
+                          "DDN, beam 2", "DDN, beam 2, replanning after each step"}  # fmt: skip
     # each seed's success is that seed's greedy plans run alone, on the same images and noise
     episodes, appearances = ur5.evaluation_setup(SETUP, ENV, 3)
     run_key = jax.random.fold_in(jax.random.key(config.seed), 7)
@@ -181,6 +182,14 @@ def test_several_seeds_report_each_seeds_closed_loop_success_their_mean_and_the_
         rows["PlaTe, ensemble of 2, greedy"]["held_out"] - rows["PlaTe, greedy"]["held_out"]
     )
     assert ("PlaTe, ensemble of 2, beam 2", "PlaTe, ensemble of 2, greedy") in compared
+    ddn = planner.load_planner(tmp_path / "run" / "ddn")  # DDN trained with the same two seeds, planned as one
+    _, _, reached = closed_loop.run(
+        ENV, closed_loop.BeamPlanner(ddn.model, 2), ddn.variables, episodes, appearances, run_key, horizon=3, size=32
+    )
+    assert rows["DDN, ensemble of 2, beam 2"]["training_episodes"] == np.asarray(reached, np.float64).tolist()
+    for method in ("PlaTe, ensemble of 2, beam 2", "PlaTe, ensemble of 2, beam 2, replanning after each step"):
+        c = compared[method, method.replace("PlaTe", "DDN")]
+        assert c["training"] == pytest.approx(rows[method]["training"] - rows[c["baseline"]]["training"])
     table = (tmp_path / "run" / "results.md").read_text().split("Each seed's success %")[1]
     assert "| PlaTe, beam 2 | held-out | " in table
 

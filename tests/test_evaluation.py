@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from tiny import assert_matches_golden, tiny_config
 
+from experiments import seed_ensemble
 from plate_jax import evaluation, metrics, training
 from plate_jax.data import load_datasets
 from plate_jax.evaluation import predictions
@@ -199,3 +200,29 @@ def test_protocols_show_each_lineages_metrics_from_the_command_line(evaluated):
     assert float(random_row.split("|")[-2]) == pytest.approx(100 * expected, abs=0.005) and expected > 0.1
     with pytest.raises(ValueError, match="--protocol must be one of"):
         evaluation.rescore(workdir, protocol="nope")
+
+
+def test_seeds_trained_apart_evaluate_as_one_run_of_their_seeds(evaluated, tmp_path):
+    config, workdir, _, results = evaluated
+    other = tmp_path / "seed1"
+    trained = training.train_and_evaluate(tiny_config(config.data.cache_dir, **EVAL, seed=1), other)
+    merged = seed_ensemble.evaluate_seeds([workdir, other], tmp_path / "both")
+    rows = {row["method"]: row for row in results["methods"]}
+    for name, seed_1 in (("PlaTe, greedy", trained["test"]["sr"]), ("DDN, greedy", None)):
+        seed_rows = merged["seeds"][name]["per_seed"]
+        assert [s["seed"] for s in seed_rows] == [0, 1]
+        assert seed_rows[0]["sr"] == pytest.approx(rows[name]["sr"])  # seed 0's own evaluation
+        if seed_1 is not None:
+            assert seed_rows[1]["sr"] == pytest.approx(seed_1)  # seed 1's own training run
+        assert merged["seeds"][name]["sr"]["mean"] == pytest.approx(np.mean([s["sr"] for s in seed_rows]))
+    assert {"PlaTe, ensemble of 2, greedy", "PlaTe, ensemble of 2, beam 3"} <= {m["method"] for m in merged["methods"]}
+    assert merged["checkpoint"]["step"] == [results["checkpoint"]["step"], trained["best_step"]]
+    assert json.loads((tmp_path / "both" / "results.json").read_text()) == json.loads(json.dumps(merged))
+    with pytest.raises(ValueError, match=r"has config.seed 0; run 1 of the list must be seed 2"):
+        seed_ensemble.evaluate_seeds([other, workdir], tmp_path / "swapped")
+    recorded = json.loads((other / "config.json").read_text())
+    recorded["loss"]["state_weight"] += 1.0
+    (tmp_path / "other_loss").mkdir()
+    (tmp_path / "other_loss" / "config.json").write_text(json.dumps(recorded))
+    with pytest.raises(ValueError, match=r"trained with another config than .*config.loss.state_weight"):
+        seed_ensemble.evaluate_seeds([workdir, tmp_path / "other_loss"], tmp_path / "mixed")

@@ -27,7 +27,8 @@ def run(
 ) -> dict:
     """Table II for PlaTe and DDN (or None): results.json's content, written with results.md and the figures. With
     several seeds, a PlaTe or DDN row is the seeds' mean success on each episode, "seeds" holds each seed's success
-    and their mean with a Student-t interval across seeds, and the seeds' ensemble plans as one planner."""
+    and their mean with a Student-t interval across seeds, and the seeds' ensemble (PlaTe's and DDN's) plans as one
+    planner."""
     e, horizon, train = config.eval, config.data.horizon, data.train
     env, setup = reacher.ReacherConfig(**config.data.reacher), ur5.UR5Config(**config.data.ur5)
     k = max(e.beam_sizes)
@@ -35,23 +36,28 @@ def run(
     def beam(trained: Trained, size: int, replan: bool = False) -> list[tuple]:
         return [(closed_loop.BeamPlanner(trained.model, size), variables, replan) for variables in trained.seeds]
 
+    def ensemble(trained: Trained, size: int, replan: bool = False) -> list[tuple]:
+        """The seeds' action log-probabilities averaged inside the beam search: one plan per episode."""
+        model, variables = trained.ensemble
+        return [(closed_loop.BeamPlanner(model, size), variables, replan)]
+
+    num_seeds = len(plate.seeds)
+    together = f"ensemble of {num_seeds}"
     planners = {
         "PlaTe, greedy": beam(plate, 1),
         f"PlaTe, beam {k}": beam(plate, k),
         f"PlaTe, beam {k}, replanning after each step": beam(plate, k, replan=True),
     }
-    num_seeds = len(plate.seeds)
-    if num_seeds > 1:  # the seeds' action log-probabilities averaged inside the beam search: one plan per episode
-        model, variables = plate.ensemble
-        ensemble = f"PlaTe, ensemble of {num_seeds}"
-        planners[f"{ensemble}, greedy"] = [(closed_loop.BeamPlanner(model, 1), variables, False)]
-        planners[f"{ensemble}, beam {k}"] = [(closed_loop.BeamPlanner(model, k), variables, False)]
-        planners[f"{ensemble}, beam {k}, replanning after each step"] = [
-            (closed_loop.BeamPlanner(model, k), variables, True)
-        ]
+    if num_seeds > 1:
+        planners[f"PlaTe, {together}, greedy"] = ensemble(plate, 1)
+        planners[f"PlaTe, {together}, beam {k}"] = ensemble(plate, k)
+        planners[f"PlaTe, {together}, beam {k}, replanning after each step"] = ensemble(plate, k, replan=True)
     if ddn is not None:
         planners[f"DDN, beam {k}"] = beam(ddn, k)
         planners[f"DDN, beam {k}, replanning after each step"] = beam(ddn, k, replan=True)
+        if num_seeds > 1:  # DDN trained with the same seeds
+            planners[f"DDN, {together}, beam {k}"] = ensemble(ddn, k)
+            planners[f"DDN, {together}, beam {k}, replanning after each step"] = ensemble(ddn, k, replan=True)
     if e.readouts:
         ridge, _, _ = fit_ridge(train, data.val, e.ridge_alphas)
         mlp, _ = fit_mlp(train, data.val, **e.mlp, seed=config.seed)
@@ -118,10 +124,10 @@ def run(
 
 def comparisons(rows: dict[str, dict], k: int, indices: list[np.ndarray], level: float, num_seeds: int) -> list[dict]:
     """PlaTe's paired differences on the same episodes: beam k minus greedy, replanning minus beam k, each against
-    DDN's same search and against the read-outs, and the ensemble against the seeds' mean and its own greedy plans
-    (the pairs whose rows exist)."""
+    DDN's same search and against the read-outs, and the ensemble against the seeds' mean, its own greedy plans and
+    DDN's ensemble (the pairs whose rows exist)."""
     beam, replan = f"PlaTe, beam {k}", f"PlaTe, beam {k}, replanning after each step"
-    ensemble = f"PlaTe, ensemble of {num_seeds}"
+    ensemble, ddn_ensemble = f"PlaTe, ensemble of {num_seeds}", f"DDN, ensemble of {num_seeds}"
     pairs = [
         (beam, "PlaTe, greedy"),
         (replan, beam),
@@ -132,7 +138,9 @@ def comparisons(rows: dict[str, dict], k: int, indices: list[np.ndarray], level:
         (f"{ensemble}, greedy", "PlaTe, greedy"),
         (f"{ensemble}, beam {k}", beam),
         (f"{ensemble}, beam {k}", f"{ensemble}, greedy"),
+        (f"{ensemble}, beam {k}", f"{ddn_ensemble}, beam {k}"),
         (f"{ensemble}, beam {k}, replanning after each step", replan),
+        (f"{ensemble}, beam {k}, replanning after each step", f"{ddn_ensemble}, beam {k}, replanning after each step"),
     ]
     out = []
     for method, baseline in (pair for pair in pairs if pair[0] in rows and pair[1] in rows):

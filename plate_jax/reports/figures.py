@@ -30,12 +30,12 @@ def _figures_dir(workdir: Path) -> Path | None:
 def write_all(
     workdir: Path, test: PlanningSet, plans_NxT: np.ndarray, planner: str, num_examples: int, checkpoint: str | int
 ) -> list[Path]:
-    """WORKDIR/figures/{training_curves,plans}.png (plans named by checkpoint_suffix), their paths printed; without
-    matplotlib, says how to get it and writes nothing."""
+    """WORKDIR/figures/{training_curves,plans}.png (plans named by checkpoint_suffix; the curves where WORKDIR holds
+    the training run), their paths printed; without matplotlib, says how to get it and writes nothing."""
     out = _figures_dir(workdir)
     if out is None:
         return []
-    paths = [training_curves(workdir / "metrics.jsonl", out / "training_curves.png")]
+    paths = _training_curves(workdir, out)
     name = f"plans{checkpoint_suffix(checkpoint)}.png"
     paths.append(plans_figure(test, plans_NxT, planner, num_examples, out / name))
     return _printed(paths)
@@ -49,10 +49,16 @@ def write_reaching(
     out = _figures_dir(workdir)
     if out is None:
         return []
-    paths = [training_curves(workdir / "metrics.jsonl", out / "training_curves.png")]
+    paths = _training_curves(workdir, out)
     name = f"episodes{checkpoint_suffix(checkpoint)}.png"
     paths.append(episodes_figure(episodes, appearances, positions_ExNx3, size, num_examples, out / name))
     return _printed(paths)
+
+
+def _training_curves(workdir: Path, out: Path) -> list[Path]:
+    """OUT/training_curves.png when workdir holds a training run (metrics.jsonl), else nothing."""
+    metrics_path = workdir / "metrics.jsonl"
+    return [training_curves(metrics_path, out / "training_curves.png")] if metrics_path.exists() else []
 
 
 def _printed(paths: list[Path]) -> list[Path]:
