@@ -59,7 +59,10 @@ WORLDS = {  # name: (config file, overrides)
     "synthetic_t3/tasks18": ("synthetic_t3", {"data.world.num_tasks": 18, "data.world.num_actions": 90}),
     "synthetic_t4/seed1": ("synthetic_t4", {"data.world.seed": 1, "data.features.seed": 1}),
     "synthetic_t4/noisy": ("synthetic_t4", {"data.features.noise": 4.5}),
-    "ur5_t3": ("ur5_t3", {"train.augment_shift": 6, "train.select_on": "sr", "train.num_epochs": 40}),  # to stop 42
+    "ur5_t3": (  # as ur5_t3.py to stop 42 (and without the moving average it has since stop 62)
+        "ur5_t3",
+        {"train.augment_shift": 6, "train.select_on": "sr", "train.num_epochs": 40, "train.ema_decay": 0.0},
+    ),
     "ur5_t4": (  # ur5_config, as ur5_t4.py to stop 44
         "ur5_t4",
         {"train.select_on": "sr", "train.num_epochs": 40, "model.plate.state_sees_action": False},

@@ -162,6 +162,7 @@ def test_every_recipe_row_config_builds_with_its_overrides_or_is_refused_by_name
     assert configured["train"].pop("select_on") == "open_loop_success"  # since stop 44 (README, Table II)
     shifts_of_12 = recipe.row_config("ur5_t3", "round 2 with shifts of up to 12 pixels", root="").to_dict()
     assert configured["train"].pop("num_epochs") == 80 and shifts_of_12["train"].pop("num_epochs") == 40  # stop 52
+    assert configured["train"].pop("ema_decay") == 0.999 and shifts_of_12["train"].pop("ema_decay") == 0  # stop 62
     assert shifts_of_12["train"].pop("select_on") == "sr" and shifts_of_12 == configured
     assert ur5_goal["model"]["plate"].pop("goal_input") and not ur5_round_2["model"]["plate"].pop("goal_input")
     assert ur5_goal == ur5_round_2  # round 4's lever, and nothing else
