@@ -20,7 +20,7 @@ from pathlib import Path
 from ml_collections import ConfigDict
 
 from plate_jax.data import load_datasets
-from plate_jax.evaluation import check_eval, feature_worlds, reaching, restore, trained, trained_ddn
+from plate_jax.evaluation import check_eval, restore, trained, trained_ddn, write_table
 from plate_jax.models import Trained, make_model
 from plate_jax.workdir import RESUMABLE, check_split, differences, recorded_config
 
@@ -60,8 +60,7 @@ def evaluate_seeds(workdirs: list[Path], out: Path) -> dict:
     plate = merge(plates)
     ddn = merge(ddns) if ddns else None
     out.mkdir(parents=True, exist_ok=True)
-    table = reaching if config.data.source == "ur5" else feature_worlds
-    return table.run(config, out, data, plate, ddn, "best")
+    return write_table(config, out, data, plate, ddn, "best")
 
 
 def merge(runs: list[Trained]) -> Trained:

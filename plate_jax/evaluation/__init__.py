@@ -42,12 +42,18 @@ def evaluate(
     check_split(data, workdir)
     plate = trained(model, state)
     ddn = trained_ddn(config, workdir / "ddn", data) if config.eval.ddn else None
-    if config.data.source == "ur5":
-        return reaching.run(config, workdir, data, plate, ddn, checkpoint)
-    results = feature_worlds.run(config, workdir, data, plate, ddn, checkpoint)
-    if protocol != "plate":
+    results = write_table(config, workdir, data, plate, ddn, checkpoint)
+    if protocol != "plate":  # Table I only: refused above for the UR5 source
         _protocol_table(workdir, checkpoint, protocol)
     return results
+
+
+def write_table(
+    config: ml_collections.ConfigDict, workdir: Path, data: Datasets, plate: Trained, ddn: Trained | None, checkpoint
+) -> dict:
+    """Table II (the UR5 source) or Table I of the trained planners, written into workdir: results.json's content."""
+    table = reaching if config.data.source == "ur5" else feature_worlds
+    return table.run(config, workdir, data, plate, ddn, checkpoint)
 
 
 def rescore(workdir: str | Path, checkpoint: str | int = "best", protocol: str = "plate") -> dict:

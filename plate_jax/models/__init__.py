@@ -18,11 +18,12 @@ KINDS = ("plate", "ddn")
 
 
 class Trained(NamedTuple):
-    """A trained planner: the module, the variables of each seed ({"params": ...}) and the checkpoint step."""
+    """A trained planner: the module, the variables of each seed ({"params": ...}) and the checkpoint step (each
+    run's, for seeds trained as separate runs)."""
 
     model: PlanningTransformer | DDN
     seeds: list[dict]
-    step: int
+    step: int | list[int]
 
     @property
     def ensemble(self) -> tuple[Ensemble, dict]:
