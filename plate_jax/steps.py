@@ -102,8 +102,8 @@ def create_train_states(
             return jnp.broadcast_to(fitted[path[-1].key], x.shape) if path[-1].key in WHITENING else x
 
         states = states.replace(params=jax.tree_util.tree_map_with_path(fit, states.params))
-    if states.ema_params is not None:
-        states = states.replace(ema_params=states.params)
+        if states.ema_params is not None:
+            states = states.replace(ema_params=jax.tree.map(jnp.copy, states.params))
     return states
 
 
@@ -169,7 +169,8 @@ def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array, tota
         loss=LossWeights(**config.loss),
         augmentation=augmentation,
         ema_decay=t.ema_decay,
-        ema_params=params if t.ema_decay else None,
+        # a copy: a jitted step that donates the state (as training's does) may not be given one buffer twice
+        ema_params=jax.tree.map(jnp.copy, params) if t.ema_decay else None,
     )
 
 

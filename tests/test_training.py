@@ -142,6 +142,25 @@ def test_seed_chunks_compute_the_vmapped_step(cache_dir):
         chex.assert_trees_all_close(chunked[1], vmapped[1], rtol=1e-5)
 
 
+@pytest.mark.parametrize("num_seeds", [1, 2])
+def test_a_fresh_state_with_the_moving_average_can_be_donated(cache_dir, num_seeds):
+    """create_train_states with train.ema_decay gives the average its own buffers: the jitted step that donates the
+    state (training's, the benchmarks') takes it, and the first step moves the average toward the new parameters."""
+    config = tiny_config(cache_dir, **{"train.num_seeds": num_seeds, "train.ema_decay": 0.9})
+    model = make_model(config, 10)
+    states = create_train_states(config, model, (16,), np.float32)
+    initial = jax.device_get(states.params)
+    _, keys = steps.seed_keys(config)
+    rng = np.random.default_rng(0)
+    shape = (num_seeds, 8) if num_seeds > 1 else (8,)
+    batch = {"obs": rng.standard_normal((*shape, 4, 16), np.float32),
+             "actions": rng.integers(0, 10, (*shape, 3), dtype=np.int32)}  # fmt: skip
+    stepped, _ = jax.jit(steps.seeds_step, donate_argnums=0)(states, batch, keys)
+    decay = 2 / 11  # (1 + step) / (10 + step) after the first step
+    expected = jax.tree.map(lambda p0, p1: p0 + (1 - decay) * (p1 - p0), initial, jax.device_get(stepped.params))
+    chex.assert_trees_all_close(stepped.ema_params, expected, rtol=1e-5, atol=1e-7)
+
+
 def test_sigkill_during_a_save_resumes_from_the_last_complete_checkpoint(tiny_run, cache_dir, tmp_path):
     overrides = [f"--config.{k}={v}" for k, v in {**TINY, "data.cache_dir": cache_dir}.items()]
     command = [
