@@ -82,11 +82,15 @@ def reaching_validation(config: ml_collections.ConfigDict, data: Datasets):
     if data.val_episodes is None:
         return None
     env, (episodes, appearances) = reacher.ReacherConfig(**config.data.reacher), data.val_episodes
-    key = jax.random.fold_in(jax.random.key(config.seed), 8)
     return functools.partial(
-        closed_loop.greedy_success, env, episodes=episodes, appearances=appearances, key=key,
+        closed_loop.greedy_success, env, episodes=episodes, appearances=appearances, key=reaching_key(config),
         horizon=config.data.horizon, size=config.data.ur5.image_size,
     )  # fmt: skip
+
+
+def reaching_key(config: ml_collections.ConfigDict) -> jax.Array:
+    """The key of the validation episodes' images and execution noise in closed loop (reaching_validation's)."""
+    return jax.random.fold_in(jax.random.key(config.seed), 8)
 
 
 class _Log:

@@ -1,6 +1,6 @@
 """The experiments' own computations: the UR5 state probe's open-loop passes and its linear probe, the recipe's
 validation summary, its paired differences and its rows' configs, the UR5 runs' closed-loop pairing and their
-means over seeds."""
+means over seeds, and the UR5 decoding-time levers' planners."""
 
 import json
 from pathlib import Path
@@ -11,10 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import parse_runs, recipe, ur5_across_seeds, ur5_closed_loop, ur5_states
+from experiments import parse_runs, recipe, ur5_across_seeds, ur5_closed_loop, ur5_states, ur5_test_time
 from plate_jax.config import synthetic_config, ur5_config
-from plate_jax.models import PlanningTransformer
+from plate_jax.models import EncoderConfig, PlanningTransformer
 from plate_jax.models.plate import init_cache
+from plate_jax.planning import plan
 from plate_jax.workdir import record_config
 
 MODEL = PlanningTransformer(num_actions=5, max_len=3, d_model=32, num_layers=2, num_heads=4, mlp_dim=64, dropout=0.0)
@@ -42,6 +43,28 @@ def test_open_loop_passes_equal_decoding_on_the_models_own_states():
     np.testing.assert_allclose(out["open_loop_logits"], jnp.concatenate(logits, 1), atol=1e-5)
     assert not np.allclose(out["open_loop_next"][:, 1:], observed_next[:, 1:])  # position 1 alone sees no prediction
     np.testing.assert_allclose(out["open_loop_next"][:, 0], observed_next[:, 0], atol=1e-5)
+
+
+def test_views_of_the_same_images_plan_as_the_model_and_goal_reranking_picks_by_the_distance_to_the_goal():
+    model = PlanningTransformer(num_actions=7, max_len=3, encoder=EncoderConfig("conv"), d_model=16, num_layers=1,
+                                num_heads=2, mlp_dim=16, dropout=0.0)  # fmt: skip
+    images = jax.random.randint(jax.random.key(0), (5, 2, 32, 32, 3), 0, 256).astype(jnp.uint8)
+    starts, goals = images[:, 0], images[:, 1]
+    variables = model.init(jax.random.key(1), jnp.zeros((1, 4, 32, 32, 3), jnp.uint8), jnp.zeros((1, 3), jnp.int32))
+    alone = plan(model, variables, starts, goals, horizon=3, beam_size=ur5_test_time.BEAM).beams
+    same = plan(ur5_test_time.Views(model, 3, shift=0, colour=False), variables, starts, goals, horizon=3,
+                beam_size=ur5_test_time.BEAM).beams  # fmt: skip
+    np.testing.assert_array_equal(same.actions, alone.actions)  # three copies of the images average to one
+    np.testing.assert_allclose(same.log_prob, alone.log_prob, rtol=1e-5)
+    views = plan(ur5_test_time.Views(model, 3, shift=4, colour=True), variables, starts, goals, horizon=3,
+                 beam_size=ur5_test_time.BEAM).beams  # fmt: skip
+    assert not np.allclose(views.log_prob, alone.log_prob)  # views 1 and 2 are other images
+    unweighted = ur5_test_time.GoalReranked(model, 0.0)(variables, starts, goals, 3)
+    np.testing.assert_array_equal(unweighted, alone.actions[:, 0])  # weight 0: the beam search's best
+    goal_states = model.apply(variables, images, goals, method=model.encode)[:, 1]  # f(o_g, o_g)
+    distance = ((alone.states[:, :, -1] - goal_states[:, None]) ** 2).mean(-1)
+    nearest = ur5_test_time.GoalReranked(model, None)(variables, starts, goals, 3)
+    np.testing.assert_array_equal(nearest, alone.actions[np.arange(5), distance.argmin(1)])
 
 
 def test_probe_reads_a_linear_offset_exactly_and_r2_of_the_mean_is_zero():
