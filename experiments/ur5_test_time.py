@@ -52,11 +52,9 @@ class Views:
     colour: bool
 
     def apply(self, variables, *args, method: str):
-        shared = {
-            "params": jax.tree.map(lambda x: jnp.broadcast_to(x, (self.num_views, *x.shape)), variables["params"])
-        }
-        if method == "plan_step":
-            return Ensemble(self.member).apply(shared, *args, method="plan_step")
+        if method == "plan_step":  # every view's beams, with the one set of parameters
+            tiled = jax.tree.map(lambda x: jnp.broadcast_to(x, (self.num_views, *x.shape)), variables["params"])
+            return Ensemble(self.member).apply({"params": tiled}, *args, method="plan_step")
         obs_O, goal_O, num_beams, horizon = args
         both = jnp.broadcast_to(jnp.stack([obs_O, goal_O]).astype(jnp.float32), (self.num_views, 2, *obs_O.shape))
         views = augment_windows(both, jax.random.key(VIEW_KEY), shift=self.shift, colour=self.colour).at[0].set(both[0])
@@ -78,10 +76,8 @@ class GoalReranked:
     def __call__(self, variables, images_BxYxXx3, goals_BxYxXx3, horizon: int) -> jax.Array:
         beams = plan(self.model, variables, images_BxYxXx3, goals_BxYxXx3, horizon=horizon, beam_size=BEAM).beams
 
-        def goal_state(o, g):
-            return self.model.apply(variables, o, g, 1, horizon, method="plan_start")[1][1][0]  # the carry's s_g
-
-        goal_BxS = jax.vmap(goal_state)(images_BxYxXx3, goals_BxYxXx3)
+        windows = jnp.stack([images_BxYxXx3, goals_BxYxXx3], 1)
+        goal_BxS = self.model.apply(variables, windows, goals_BxYxXx3, method=self.model.encode)[:, 1]  # f(o_g, o_g)
         d_BxK = ((beams.states[:, :, -1] - goal_BxS[:, None]) ** 2).mean(-1)
         score_BxK = -d_BxK if self.weight is None else beams.log_prob - self.weight * d_BxK
         best_B = jnp.where(jnp.isfinite(beams.log_prob), score_BxK, -jnp.inf).argmax(1)

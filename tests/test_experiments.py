@@ -61,7 +61,7 @@ def test_views_of_the_same_images_plan_as_the_model_and_goal_reranking_picks_by_
     assert not np.allclose(views.log_prob, alone.log_prob)  # views 1 and 2 are other images
     unweighted = ur5_test_time.GoalReranked(model, 0.0)(variables, starts, goals, 3)
     np.testing.assert_array_equal(unweighted, alone.actions[:, 0])  # weight 0: the beam search's best
-    goal_states = model.apply(variables, images, goals, method=model.encode)[:, 1]  # f(o_g, o_g)
+    goal_states = plan(model, variables, goals, goals, horizon=3).states[:, 0]  # s_1 planning from o_g: f(o_g, o_g)
     distance = ((alone.states[:, :, -1] - goal_states[:, None]) ** 2).mean(-1)
     nearest = ur5_test_time.GoalReranked(model, None)(variables, starts, goals, 3)
     np.testing.assert_array_equal(nearest, alone.actions[np.arange(5), distance.argmin(1)])
