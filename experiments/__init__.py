@@ -7,7 +7,23 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
+from plate_jax.data import ur5
+from plate_jax.envs import reacher
+from plate_jax.models import Ensemble
+from plate_jax.planner import load_planner
+from plate_jax.workdir import recorded_config
+
 RESULTS = Path(__file__).parent / "results"
+
+
+def single_seed_ur5_run(workdir: Path):
+    """A UR5 run's recorded config, its best checkpoint's Planner, and its simulator and data setups; a run of
+    several seeds is refused."""
+    config = recorded_config(workdir)
+    planner = load_planner(workdir)
+    if isinstance(planner.model, Ensemble):
+        raise ValueError(f"{workdir}: a run of {config.train.num_seeds} seeds; give single-seed runs")
+    return config, planner, reacher.ReacherConfig(**config.data.reacher), ur5.UR5Config(**config.data.ur5)
 
 
 def main_over_runs(doc: str, name: str, row: Callable[[Path], dict], markdown: Callable[[dict], str]) -> None:

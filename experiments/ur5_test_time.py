@@ -3,8 +3,8 @@ test) of trained single-seed runs of configs/ur5_t*.py:
 
 - test-time views: the planner fed V views of (o_1, o_g), view 0 the images themselves and the others shifted and
   recoloured as training augments them (plate_jax.augment: up to the run's train.augment_shift pixels, its
-  train.augment_colour), the views' action log-probabilities averaged at every step of the beam search, as
-  models.Ensemble averages seeds';
+  train.augment_colour and train.augment_tone), the views' action log-probabilities averaged at every step of the
+  beam search, as models.Ensemble averages seeds';
 - goal reranking: the beam-10 plans reordered by log p(plan) - w * d, d the mean squared distance between the plan's
   last predicted state s_hat_{T+1} and the goal state f(o_g, o_g), and the plan whose d is least.
 
@@ -25,16 +25,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments import main_over_runs
+from experiments import main_over_runs, single_seed_ur5_run
 from plate_jax import metrics
 from plate_jax.augment import augment_windows
 from plate_jax.data import ur5
-from plate_jax.envs import closed_loop, reacher
+from plate_jax.envs import closed_loop
 from plate_jax.models import Ensemble
-from plate_jax.planner import load_planner
 from plate_jax.planning import plan
 from plate_jax.training import reaching_key
-from plate_jax.workdir import recorded_config
 
 BEAM = 10
 VIEWS = (16, 32)
@@ -50,6 +48,7 @@ class Views:
     num_views: int
     shift: int
     colour: bool
+    tone: bool = False
 
     def apply(self, variables, *args, method: str):
         if method == "plan_step":  # every view's beams, with the one set of parameters
@@ -57,7 +56,8 @@ class Views:
             return Ensemble(self.member).apply({"params": tiled}, *args, method="plan_step")
         obs_O, goal_O, num_beams, horizon = args
         both = jnp.broadcast_to(jnp.stack([obs_O, goal_O]).astype(jnp.float32), (self.num_views, 2, *obs_O.shape))
-        views = augment_windows(both, jax.random.key(VIEW_KEY), shift=self.shift, colour=self.colour).at[0].set(both[0])
+        views = augment_windows(both, jax.random.key(VIEW_KEY), shift=self.shift, colour=self.colour, tone=self.tone)
+        views = views.at[0].set(both[0])
 
         def one(o, g):
             return self.member.apply(variables, o, g, num_beams, horizon, method="plan_start")
@@ -84,14 +84,14 @@ class GoalReranked:
         return jnp.take_along_axis(beams.actions, best_B[:, None, None], 1)[:, 0]
 
 
-def planners(model, shift: int, colour: bool) -> dict[str, tuple[object, str | None]]:
+def planners(model, shift: int, colour: bool, tone: bool) -> dict[str, tuple[object, str | None]]:
     """name -> (the closed-loop planner, the name of the planner it changes)."""
     rows = {
         "greedy": (closed_loop.BeamPlanner(model), None),
         f"beam {BEAM}": (closed_loop.BeamPlanner(model, BEAM), None),
     }
     for v in VIEWS:
-        views = Views(model, v, shift, colour)
+        views = Views(model, v, shift, colour, tone)
         rows[f"greedy, {v} views"] = (closed_loop.BeamPlanner(views), "greedy")
         rows[f"beam {BEAM}, {v} views"] = (closed_loop.BeamPlanner(views, BEAM), f"beam {BEAM}")
     for w in GOAL_WEIGHTS:
@@ -101,17 +101,13 @@ def planners(model, shift: int, colour: bool) -> dict[str, tuple[object, str | N
 
 
 def row(workdir: Path) -> dict:
-    config = recorded_config(workdir)
-    planner = load_planner(workdir)
-    if isinstance(planner.model, Ensemble):
-        raise ValueError(f"{workdir}: a run of {config.train.num_seeds} seeds; give single-seed runs")
-    env, setup = reacher.ReacherConfig(**config.data.reacher), ur5.UR5Config(**config.data.ur5)
+    config, planner, env, setup = single_seed_ur5_run(workdir)
     horizon = config.data.horizon
     episodes, appearances = ur5.evaluation_setup(setup, env, horizon, split="val")
     indices = metrics.resample_indices(setup.num_val_episodes, seed=config.seed)
     success, result = {}, {"step": planner.step, "horizon": horizon, "episodes": setup.num_val_episodes, "planners": {}}
     for name, (closed, changes) in planners(
-        planner.model, config.train.augment_shift, config.train.augment_colour
+        planner.model, config.train.augment_shift, config.train.augment_colour, config.train.augment_tone
     ).items():
         outcome = closed_loop.run(
             env,

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 
 GAIN = (0.6, 1.4)  # per-channel gain range
 OFFSET = 40.0  # per-channel offset range, +-, in 0-255 units
+TONE_KNOTS = 5  # a tone curve's knots, evenly spaced over [0, 255]
 
 
 def augment_features(obs_BxNxO: jax.Array, key: jax.Array, *, noise: float, dropout: float) -> jax.Array:
@@ -26,9 +27,12 @@ def augment_features(obs_BxNxO: jax.Array, key: jax.Array, *, noise: float, drop
     return x
 
 
-def augment_windows(obs_BxNxYxXxC: jax.Array, key: jax.Array, *, shift: int, colour: bool) -> jax.Array:
-    """float32 windows: each translated by up to `shift` pixels (edge padded) and, with `colour`, its channels
-    permuted, scaled by a gain in GAIN and offset by up to OFFSET, clipped to [0, 255]."""
+def augment_windows(
+    obs_BxNxYxXxC: jax.Array, key: jax.Array, *, shift: int, colour: bool, tone: bool = False
+) -> jax.Array:
+    """float32 windows: each translated by up to `shift` pixels (edge padded); with `tone`, each channel mapped by a
+    random tone curve (tone_curves); with `colour`, its channels permuted, scaled by a gain in GAIN and offset by up to
+    OFFSET, clipped to [0, 255]."""
     b, n, h, w, c = obs_BxNxYxXxC.shape
     shift_key, perm_key, gain_key, offset_key = jax.random.split(key, 4)
     x = obs_BxNxYxXxC.astype(jnp.float32)
@@ -37,6 +41,8 @@ def augment_windows(obs_BxNxYxXxC: jax.Array, key: jax.Array, *, shift: int, col
         corner_Bx2 = jax.random.randint(shift_key, (b, 2), 0, 2 * shift + 1)
         crop = lambda window, yx: jax.lax.dynamic_slice(window, (0, yx[0], yx[1], 0), (n, h, w, c))  # noqa: E731
         x = jax.vmap(crop)(padded, corner_Bx2)
+    if tone:
+        x = tone_curves(x, jax.random.fold_in(key, 5))
     if colour:
         perm_BxC = jax.vmap(lambda k: jax.random.permutation(k, c))(jax.random.split(perm_key, b))
         x = jnp.take_along_axis(x, perm_BxC[:, None, None, None, :], axis=-1)
@@ -44,3 +50,18 @@ def augment_windows(obs_BxNxYxXxC: jax.Array, key: jax.Array, *, shift: int, col
         offset = jax.random.uniform(offset_key, (b, 1, 1, 1, c), minval=-OFFSET, maxval=OFFSET)
         x = jnp.clip(x * gain + offset, 0.0, 255.0)
     return x
+
+
+def tone_curves(x_BxNxYxXxC: jax.Array, key: jax.Array) -> jax.Array:
+    """Each window's channel c mapped by v -> (1 - m) v + m g_c(v), g_c piecewise linear through TONE_KNOTS knots
+    whose values are uniform in [0, 255] (so g_c need not be monotone) and m uniform in [0, 1]. What is dark can
+    turn light, as an object does when the light moves to its other side; shapes and edges stay."""
+    b, c = x_BxNxYxXxC.shape[0], x_BxNxYxXxC.shape[-1]
+    knot_key, mix_key = jax.random.split(key)
+    values_BxCxK = jax.random.uniform(knot_key, (b, c, TONE_KNOTS), maxval=255.0)
+    mix_B = jax.random.uniform(mix_key, (b,))
+    grid_K = jnp.linspace(0.0, 255.0, TONE_KNOTS)
+    per_channel = jax.vmap(lambda v, k: jnp.interp(v, grid_K, k), in_axes=(-1, 0), out_axes=-1)
+    curved = jax.vmap(per_channel)(x_BxNxYxXxC, values_BxCxK)
+    m = mix_B[:, None, None, None, None]
+    return (1 - m) * x_BxNxYxXxC + m * curved

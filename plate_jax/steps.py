@@ -36,15 +36,17 @@ class LossWeights:
 
 @dataclasses.dataclass(frozen=True)
 class Augmentation:
-    """Training windows (plate_jax.augment). Images: a shift of up to `shift` pixels, and with `colour` a colour
-    change. Features: Gaussian `noise` (relative to each observation's scale) and feature `dropout`. Plans: each
-    previous action fed to the transformer hidden with probability `action_dropout` (PlanningTransformer only)."""
+    """Training windows (plate_jax.augment). Images: a shift of up to `shift` pixels, with `tone` random tone curves,
+    with `colour` a colour change. Features: Gaussian `noise` (relative to each observation's scale) and feature
+    `dropout`. Plans: each previous action fed to the transformer hidden with probability `action_dropout`
+    (PlanningTransformer only)."""
 
     shift: int = 0
     colour: bool = False
     noise: float = 0.0
     dropout: float = 0.0
     action_dropout: float = 0.0
+    tone: bool = False
 
 
 class TrainState(train_state.TrainState):
@@ -148,11 +150,13 @@ def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array, tota
     total_steps: of the whole run, for the learning-rate schedule (make_optimizer)."""
     horizon = config.data.horizon
     t = config.train
-    augmentation = Augmentation(t.augment_shift, t.augment_colour, t.feature_noise, t.feature_dropout, t.action_dropout)
-    if (augmentation.shift or augmentation.colour) and len(obs_shape) != 3:
+    augmentation = Augmentation(
+        t.augment_shift, t.augment_colour, t.feature_noise, t.feature_dropout, t.action_dropout, t.augment_tone
+    )
+    if (augmentation.shift or augmentation.colour or augmentation.tone) and len(obs_shape) != 3:
         raise ValueError(
-            "train.augment_shift / train.augment_colour apply to image observations [height, width, channels]; "
-            f"these are {obs_shape}"
+            "train.augment_shift / augment_colour / augment_tone apply to image observations "
+            f"[height, width, channels]; these are {obs_shape}"
         )
     if not 0 <= augmentation.action_dropout < 1:
         raise ValueError(f"config.train.action_dropout must lie in [0, 1), got {augmentation.action_dropout}")
@@ -197,8 +201,8 @@ def train_step(
     if axis_name is not None:
         rng = jax.random.fold_in(rng, jax.lax.axis_index(axis_name))
     a = state.augmentation
-    if a.shift or a.colour:
-        obs = augment_windows(batch["obs"], jax.random.fold_in(rng, 1), shift=a.shift, colour=a.colour)
+    if a.shift or a.colour or a.tone:
+        obs = augment_windows(batch["obs"], jax.random.fold_in(rng, 1), shift=a.shift, colour=a.colour, tone=a.tone)
         batch = {**batch, "obs": obs}
     if a.noise or a.dropout:
         obs = augment_features(batch["obs"], jax.random.fold_in(rng, 2), noise=a.noise, dropout=a.dropout)

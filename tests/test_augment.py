@@ -6,7 +6,7 @@ import pytest
 from tiny import tiny_config
 
 from plate_jax import steps
-from plate_jax.augment import GAIN, OFFSET, augment_features, augment_windows
+from plate_jax.augment import GAIN, OFFSET, TONE_KNOTS, augment_features, augment_windows
 from plate_jax.models import make_model
 
 
@@ -59,12 +59,35 @@ def test_colour_is_one_transform_per_window_within_its_ranges():
     assert not np.allclose(out[0], out[1] * obs[0].mean() / obs[1].mean())  # windows differ
 
 
-@pytest.mark.parametrize("shift, colour", [(3, False), (0, True), (3, True)])
-def test_same_key_same_windows(shift, colour):
+def test_a_tone_curve_is_one_piecewise_linear_map_per_window_and_channel():
+    levels = np.arange(256, dtype=np.uint8)
+    ramp = np.broadcast_to(levels[:, None, None], (256, 2, 3))  # every level in every channel, twice
+    obs = np.broadcast_to(ramp, (8, 3, 256, 2, 3))  # 8 windows of 3 identical frames
+    out = np.asarray(augment_windows(obs, jax.random.key(5), shift=0, colour=False, tone=True), np.float64)
+    np.testing.assert_array_equal(out[:, 0], out[:, 1])  # one map for every frame of a window
+    np.testing.assert_array_equal(out[..., 0, :], out[..., 1, :])  # a pixel's value depends on its level alone
+    assert out.min() >= 0 and out.max() <= 255
+    knots = np.linspace(0, 255, TONE_KNOTS)
+    between = ~np.isin(levels[1:-1], np.floor(knots)) & ~np.isin(levels[1:-1], np.ceil(knots))
+    for b in range(len(obs)):
+        for c in range(3):
+            curve = out[b, 0, :, 0, c]
+            bends = np.abs(np.diff(curve, 2))  # zero away from the knots: linear between them
+            assert bends[between].max() < 1e-3, f"window {b}, channel {c} bends between knots"
+    assert not np.allclose(out[:, 0, :, 0], levels[None, :, None])  # not the identity
+    assert not np.allclose(out[0], out[1])  # windows differ
+    dark_to_light = (out[:, 0, 0, 0] > out[:, 0, 255, 0]).any()  # some curve maps black above white
+    assert dark_to_light
+
+
+@pytest.mark.parametrize(
+    "shift, colour, tone", [(3, False, False), (0, True, False), (3, True, False), (0, False, True)]
+)
+def test_same_key_same_windows(shift, colour, tone):
     obs = dots()
-    a = augment_windows(obs, jax.random.key(3), shift=shift, colour=colour)
-    np.testing.assert_array_equal(a, augment_windows(obs, jax.random.key(3), shift=shift, colour=colour))
-    assert not np.array_equal(a, augment_windows(obs, jax.random.key(4), shift=shift, colour=colour))
+    a = augment_windows(obs, jax.random.key(3), shift=shift, colour=colour, tone=tone)
+    np.testing.assert_array_equal(a, augment_windows(obs, jax.random.key(3), shift=shift, colour=colour, tone=tone))
+    assert not np.array_equal(a, augment_windows(obs, jax.random.key(4), shift=shift, colour=colour, tone=tone))
 
 
 def test_augmenting_feature_vectors_is_refused(tmp_path):

@@ -1,6 +1,6 @@
 """The experiments' own computations: the UR5 state probe's open-loop passes and its linear probe, the recipe's
 validation summary, its paired differences and its rows' configs, the UR5 runs' closed-loop pairing and their
-means over seeds, and the UR5 decoding-time levers' planners."""
+means over seeds, the UR5 decoding-time levers' planners, and the parts of UR5's held-out appearances."""
 
 import json
 from pathlib import Path
@@ -11,8 +11,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import parse_runs, recipe, ur5_across_seeds, ur5_closed_loop, ur5_states, ur5_test_time
+from experiments import (
+    parse_runs,
+    recipe,
+    ur5_across_seeds,
+    ur5_closed_loop,
+    ur5_lighting,
+    ur5_states,
+    ur5_test_time,
+)
+from plate_jax import metrics
 from plate_jax.config import synthetic_config, ur5_config
+from plate_jax.envs import render
 from plate_jax.models import EncoderConfig, PlanningTransformer
 from plate_jax.models.plate import init_cache
 from plate_jax.planning import plan
@@ -231,6 +241,40 @@ def test_ur5_closed_loop_keeps_earlier_runs_paired_with_the_same_first_run():
     assert ur5_closed_loop.merged(earlier, rows) == [row("a"), row("a", "PlaTe, beam 2"), row("old"),
                                                      row("b", "PlaTe, beam 2")]  # fmt: skip
     assert ur5_closed_loop.merged([row("c"), row("old")], rows) == rows  # paired with another first run: dropped
+
+
+def test_ur5_lighting_changes_the_light_and_the_hues_each_alone_and_refuses_twins_that_differ_elsewhere():
+    training = render.sample_appearance(jax.random.key(0))
+    held_out = render.sample_appearance(jax.random.key(0), held_out=True)
+    parts = ur5_lighting.appearances(training, held_out)
+    assert list(parts) == ["training", "held-out light", "held-out hues", "held-out"]
+    for name, appearance in parts.items():
+        for field in training._fields:
+            from_held_out = (field == "light" and "hues" not in name) or (field != "light" and "light" not in name)
+            source = held_out if name != "training" and from_held_out else training
+            actual, expected = getattr(appearance, field), getattr(source, field)
+            np.testing.assert_array_equal(actual, expected, err_msg=f"{name}: {field}")
+    assert not np.allclose(parts["held-out light"].light, training.light)
+    assert not np.allclose(parts["held-out hues"].block, training.block)
+    with pytest.raises(ValueError, match=r"differ from their training twins in \['eye'"):
+        ur5_lighting.appearances(training, held_out._replace(eye=held_out.eye + 1))
+
+
+def test_ur5_lighting_pairs_each_appearance_with_training_and_each_run_with_its_seeds_first():
+    def run(training, held_out, seed=0):
+        return {"step": 1, "horizon": 3, "seed": seed, "setup": {"num_val_episodes": 4},
+                "success": {"greedy, training": training, "greedy, held-out": held_out}}  # fmt: skip
+
+    rows = {"a": run([1, 1, 1, 0], [1, 0, 0, 0]), "b": run([1, 1, 1, 1], [1, 1, 0, 0]),
+            "c": run([1, 1, 0, 0], [1, 1, 0, 0], seed=1)}  # fmt: skip
+    lines = {line.split(" | ")[0]: line for line in ur5_lighting.markdown(rows).splitlines() if line.startswith("| ")}
+    assert lines["| a"].startswith("| a | 1 | 75 | 25 (-50 [") and lines["| b"].startswith("| b | 1 | 100 | 50 (-50 [")
+    assert lines["| c"] == "| c | 1 | 50 | 50 (+0 [+0, +0]) |"
+    assert lines["| b minus a"] == "| b minus a |  | +25 [+0, +75] | +25 [+0, +75] |"  # one episode of four turns right
+    mean = lines["| the mean of 2 seeds' first runs"]  # a and c, not b: b is a's seed again
+    low, high = metrics.seed_interval([-0.5, 0.0])
+    assert mean == f"| the mean of 2 seeds' first runs |  | 62.5 | 37.5 (-25.0 [{100 * low:+.1f}, {100 * high:+.1f}]) |"
+    assert not any(key.startswith("| c minus") for key in lines)
 
 
 def test_ur5_across_seeds_is_each_rows_mean_over_runs_with_a_student_t_interval_and_skips_a_row_one_run_lacks():
