@@ -7,7 +7,8 @@ what a training change does to it:
   from the other side and the other half of the hue circle (envs/render.py): every other draw is shared, so each
   part is changed alone;
 - each appearance minus training, paired on the episodes; over the seeds, the mean of each seed's first run; and each
-  later run minus the first run of its seed (config.seed and data.ur5, hence the episodes), paired on the episodes.
+  later run minus the first run of its seed, paired (the same data.ur5, hence episodes and appearances, and the same
+  config.seed, hence pixel and execution noise).
 
     python -m experiments.ur5_lighting --runs "NAME=WORKDIR" ...
 

@@ -45,6 +45,7 @@ def base_config() -> ml_collections.ConfigDict:
     #                             a layer norm instead)
     c.model.encoder.keypoints = 0  # conv: the last feature map read out as this many spatial-softmax keypoints (0:
     #                                flattened)
+    c.model.encoder.chromaticity = False  # conv: each pixel divided by its brightness, so shading is taken out
     c.model.plate = ml_collections.ConfigDict()  # PlanningTransformer's fields (models.plate)
     c.model.plate.d_model = 128  # transformer width (the paper's 137 = 32 + 105 is not divisible by 8 heads)
     c.model.plate.num_layers = 8  # transformer blocks

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from plate_jax.models import EncoderConfig, PlanningTransformer
-from plate_jax.models.encoders import StateEncoder, fit_whitening, make_encoder, spatial_softmax
+from plate_jax.models.encoders import StateEncoder, chromaticity, fit_whitening, make_encoder, spatial_softmax
 from plate_jax.models.plate import init_cache
 
 MODEL = PlanningTransformer(num_actions=7, max_len=4, d_model=32, num_layers=2, num_heads=4, mlp_dim=64, dropout=0.0)
@@ -180,6 +180,24 @@ def test_spatial_softmax_is_where_each_channel_fires():
     np.testing.assert_allclose(keypoints[1], 0.0, atol=1e-6)  # flat logits: the frame's centre
     with pytest.raises(ValueError, match="keypoints applies to images"):
         make_encoder(EncoderConfig(kind="mlp", keypoints=4))
+
+
+def test_chromaticity_is_the_colour_over_its_brightness_and_an_encoder_with_it_ignores_a_change_of_light():
+    rgb = jnp.array([[0.5, 0.5, 0.5], [0.9, 0.6, 0.3], [0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(chromaticity(rgb)[0], np.full(3, 0.5 / (0.5 + 1 / 255)), rtol=1e-6)  # grey: ~1
+    np.testing.assert_allclose(chromaticity(rgb)[1], [0.9, 0.6, 0.3] / np.float32(0.6 + 1 / 255), rtol=1e-6)
+    np.testing.assert_array_equal(chromaticity(rgb)[2], 0.0)  # black stays finite
+    images = jax.random.randint(jax.random.key(0), (2, 4, 32, 32, 3), 128, 256).astype(jnp.uint8)
+    dimmed = (images.astype(jnp.float32) * 0.5).round().astype(jnp.uint8)  # every surface half as lit
+    change = {}
+    for chroma in (True, False):
+        encoder = make_encoder(EncoderConfig("conv", chromaticity=chroma))
+        params = encoder.init(jax.random.key(1), images, images[:, -1])
+        bright, dim = (encoder.apply(params, x, x[:, -1]) for x in (images, dimmed))
+        change[chroma] = np.abs(bright - dim).max()  # states have unit scale
+    assert change[True] < 0.15 < 1.0 < change[False]  # what is left with it: rounding the dimmed images to uint8
+    with pytest.raises(ValueError, match="chromaticity applies to images"):
+        make_encoder(EncoderConfig(kind="mlp", chromaticity=True))
 
 
 def test_bad_model_config_is_a_clear_error():

@@ -21,6 +21,7 @@ class EncoderConfig:
     whiten: int = 0  # mlp: each observation projected on the top `whiten` principal directions of the training
     #                  observations (at most its width), whitened (fit_whitening), in place of the layer norm; 0: off
     keypoints: int = 0  # conv: the last feature map read out as this many spatial-softmax keypoints; 0: flattened
+    chromaticity: bool = False  # conv: each pixel divided by its brightness (chromaticity), shading taken out
 
 
 class StateEncoder(nn.Module):
@@ -90,11 +91,14 @@ class ImageStateEncoder(nn.Module):
     With `keypoints` = K the last feature map reaches the Dense layers as K keypoints (spatial_softmax of a 1x1
     conv to K channels): where in the frame each channel fires, 2 K coordinates in place of every cell's value, the
     read-out of deep visuomotor policies (Levine et al., JMLR 2016) for tasks that turn on positions, as reaching does.
+    With `chromaticity` the net sees each pixel's colour divided by its brightness (chromaticity), in place of the
+    colour itself.
     """
 
     hidden: int = 64
     state_dim: int = 32
     keypoints: int = 0
+    chromaticity: bool = False
     channels: tuple[int, ...] = (16, 32, 32, 32)
 
     @nn.compact
@@ -103,13 +107,23 @@ class ImageStateEncoder(nn.Module):
         b, n = obs_BxNxYxXx3.shape[:2]
         obs = obs_BxNxYxXx3.reshape(b * n, *obs_BxNxYxXx3.shape[2:]).astype(jnp.float32) / 255.0
         goal = jnp.repeat(goal_BxYxXx3, n, axis=0).astype(jnp.float32) / 255.0
-        x = jnp.concatenate([obs - 0.5, goal - 0.5, obs - goal], -1)
+        centre = 0.5
+        if self.chromaticity:
+            obs, goal, centre = chromaticity(obs), chromaticity(goal), 1.0
+        x = jnp.concatenate([obs - centre, goal - centre, obs - goal], -1)
         for channels in self.channels:
             x = nn.relu(nn.Conv(channels, (3, 3), strides=(2, 2))(x))
         if self.keypoints:
             x = spatial_softmax(nn.Conv(self.keypoints, (1, 1))(x))
         x = nn.leaky_relu(nn.Dense(self.hidden)(x.reshape(b, n, -1)))
         return unit_scale(nn.Dense(self.state_dim)(x))
+
+
+def chromaticity(rgb_Bx___x3: jax.Array) -> jax.Array:
+    """Each pixel's colour divided by its brightness, the mean of its channels (in [0, 1], plus one grey level so
+    that black stays finite): a grey pixel becomes (1, 1, 1) whatever its level. A surface that is lit, shaded or in
+    shadow reflects its colour times one factor, so its chromaticity does not depend on the light."""
+    return rgb_Bx___x3 / (rgb_Bx___x3.mean(-1, keepdims=True) + 1.0 / 255.0)
 
 
 def spatial_softmax(logits_BxYxXxK: jax.Array) -> jax.Array:
@@ -130,9 +144,10 @@ def make_encoder(config: EncoderConfig) -> nn.Module:
     if config.kind == "conv":
         if config.whiten:
             raise ValueError("config.model.encoder.whiten applies to feature vectors (kind mlp), not to images")
-        return ImageStateEncoder(config.hidden, config.state_dim, config.keypoints)
-    if config.keypoints:
-        raise ValueError("config.model.encoder.keypoints applies to images (kind conv), not to feature vectors")
+        return ImageStateEncoder(config.hidden, config.state_dim, config.keypoints, config.chromaticity)
+    for field in ("keypoints", "chromaticity"):
+        if getattr(config, field):
+            raise ValueError(f"config.model.encoder.{field} applies to images (kind conv), not to feature vectors")
     return StateEncoder(config.hidden, config.state_dim, config.whiten)
 
 
