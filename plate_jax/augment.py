@@ -42,7 +42,7 @@ def augment_windows(
         crop = lambda window, yx: jax.lax.dynamic_slice(window, (0, yx[0], yx[1], 0), (n, h, w, c))  # noqa: E731
         x = jax.vmap(crop)(padded, corner_Bx2)
     if tone:
-        x = tone_curves(x, jax.random.fold_in(key, 5))
+        x = tone_curves(x, jax.random.fold_in(key, 5))  # folded in: the other transforms keep their keys
     if colour:
         perm_BxC = jax.vmap(lambda k: jax.random.permutation(k, c))(jax.random.split(perm_key, b))
         x = jnp.take_along_axis(x, perm_BxC[:, None, None, None, :], axis=-1)

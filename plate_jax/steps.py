@@ -43,10 +43,10 @@ class Augmentation:
 
     shift: int = 0
     colour: bool = False
+    tone: bool = False
     noise: float = 0.0
     dropout: float = 0.0
     action_dropout: float = 0.0
-    tone: bool = False
 
 
 class TrainState(train_state.TrainState):
@@ -151,8 +151,9 @@ def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array, tota
     horizon = config.data.horizon
     t = config.train
     augmentation = Augmentation(
-        t.augment_shift, t.augment_colour, t.feature_noise, t.feature_dropout, t.action_dropout, t.augment_tone
-    )
+        shift=t.augment_shift, colour=t.augment_colour, tone=t.augment_tone, noise=t.feature_noise,
+        dropout=t.feature_dropout, action_dropout=t.action_dropout,
+    )  # fmt: skip
     if (augmentation.shift or augmentation.colour or augmentation.tone) and len(obs_shape) != 3:
         raise ValueError(
             "train.augment_shift / augment_colour / augment_tone apply to image observations "
