@@ -49,6 +49,7 @@ class Views:
     shift: int
     colour: bool
     tone: bool = False
+    shadow: bool = False
 
     def apply(self, variables, *args, method: str):
         if method == "plan_step":  # every view's beams, with the one set of parameters
@@ -56,7 +57,8 @@ class Views:
             return Ensemble(self.member).apply({"params": tiled}, *args, method="plan_step")
         obs_O, goal_O, num_beams, horizon = args
         both = jnp.broadcast_to(jnp.stack([obs_O, goal_O]).astype(jnp.float32), (self.num_views, 2, *obs_O.shape))
-        views = augment_windows(both, jax.random.key(VIEW_KEY), shift=self.shift, colour=self.colour, tone=self.tone)
+        transform = dict(shift=self.shift, colour=self.colour, tone=self.tone, shadow=self.shadow)
+        views = augment_windows(both, jax.random.key(VIEW_KEY), **transform)
         views = views.at[0].set(both[0])
 
         def one(o, g):
@@ -84,14 +86,15 @@ class GoalReranked:
         return jnp.take_along_axis(beams.actions, best_B[:, None, None], 1)[:, 0]
 
 
-def planners(model, shift: int, colour: bool, tone: bool) -> dict[str, tuple[object, str | None]]:
-    """name -> (the closed-loop planner, the name of the planner it changes)."""
+def planners(model, train) -> dict[str, tuple[object, str | None]]:
+    """name -> (the closed-loop planner, the name of the planner it changes); the views augment as config.train
+    `train` does."""
     rows = {
         "greedy": (closed_loop.BeamPlanner(model), None),
         f"beam {BEAM}": (closed_loop.BeamPlanner(model, BEAM), None),
     }
     for v in VIEWS:
-        views = Views(model, v, shift, colour, tone)
+        views = Views(model, v, train.augment_shift, train.augment_colour, train.augment_tone, train.augment_shadow)
         rows[f"greedy, {v} views"] = (closed_loop.BeamPlanner(views), "greedy")
         rows[f"beam {BEAM}, {v} views"] = (closed_loop.BeamPlanner(views, BEAM), f"beam {BEAM}")
     for w in GOAL_WEIGHTS:
@@ -106,9 +109,7 @@ def row(workdir: Path) -> dict:
     episodes, appearances = ur5.evaluation_setup(setup, env, horizon, split="val")
     indices = metrics.resample_indices(setup.num_val_episodes, seed=config.seed)
     success, result = {}, {"step": planner.step, "horizon": horizon, "episodes": setup.num_val_episodes, "planners": {}}
-    for name, (closed, changes) in planners(
-        planner.model, config.train.augment_shift, config.train.augment_colour, config.train.augment_tone
-    ).items():
+    for name, (closed, changes) in planners(planner.model, config.train).items():
         outcome = closed_loop.run(
             env,
             closed,

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 GAIN = (0.6, 1.4)  # per-channel gain range
 OFFSET = 40.0  # per-channel offset range, +-, in 0-255 units
 TONE_KNOTS = 5  # a tone curve's knots, evenly spaced over [0, 255]
+SHADE = (0.4, 1.0)  # range of the factor that darkens a window's shadowed half-plane
 
 
 def augment_features(obs_BxNxO: jax.Array, key: jax.Array, *, noise: float, dropout: float) -> jax.Array:
@@ -28,11 +29,11 @@ def augment_features(obs_BxNxO: jax.Array, key: jax.Array, *, noise: float, drop
 
 
 def augment_windows(
-    obs_BxNxYxXxC: jax.Array, key: jax.Array, *, shift: int, colour: bool, tone: bool = False
+    obs_BxNxYxXxC: jax.Array, key: jax.Array, *, shift: int, colour: bool, tone: bool = False, shadow: bool = False
 ) -> jax.Array:
     """float32 windows: each translated by up to `shift` pixels (edge padded); with `tone`, each channel mapped by a
-    random tone curve (tone_curves); with `colour`, its channels permuted, scaled by a gain in GAIN and offset by up to
-    OFFSET, clipped to [0, 255]."""
+    random tone curve (tone_curves); with `shadow`, one side of a random line darkened (half_plane_shadows); with
+    `colour`, its channels permuted, scaled by a gain in GAIN and offset by up to OFFSET, clipped to [0, 255]."""
     b, n, h, w, c = obs_BxNxYxXxC.shape
     shift_key, perm_key, gain_key, offset_key = jax.random.split(key, 4)
     x = obs_BxNxYxXxC.astype(jnp.float32)
@@ -43,6 +44,8 @@ def augment_windows(
         x = jax.vmap(crop)(padded, corner_Bx2)
     if tone:
         x = tone_curves(x, jax.random.fold_in(key, 5))  # folded in: the other transforms keep their keys
+    if shadow:
+        x = half_plane_shadows(x, jax.random.fold_in(key, 6))
     if colour:
         perm_BxC = jax.vmap(lambda k: jax.random.permutation(k, c))(jax.random.split(perm_key, b))
         x = jnp.take_along_axis(x, perm_BxC[:, None, None, None, :], axis=-1)
@@ -65,3 +68,20 @@ def tone_curves(x_BxNxYxXxC: jax.Array, key: jax.Array) -> jax.Array:
     curved = jax.vmap(per_channel)(x_BxNxYxXxC, values_BxCxK)
     m = mix_B[:, None, None, None, None]
     return (1 - m) * x_BxNxYxXxC + m * curved
+
+
+def half_plane_shadows(x_BxNxYxXxC: jax.Array, key: jax.Array) -> jax.Array:
+    """Each window's pixels on one side of a random line scaled by one factor uniform in SHADE, in every frame: a
+    shadow edge where the scene has none. The line's normal points anywhere; it passes at most half the way from the
+    frame's centre to its edge, so both sides hold a good part of the frame. The light that casts real shadows and
+    shades faces differs between appearances; a network that reads positions through them reads them wrongly under
+    another light."""
+    b, _, h, w, _ = x_BxNxYxXxC.shape
+    angle_key, offset_key, factor_key = jax.random.split(key, 3)
+    angle_B = jax.random.uniform(angle_key, (b,), maxval=2 * jnp.pi)
+    offset_B = jax.random.uniform(offset_key, (b,), minval=-0.5, maxval=0.5)
+    factor_B = jax.random.uniform(factor_key, (b,), minval=SHADE[0], maxval=SHADE[1])
+    ys_YxX, xs_YxX = jnp.meshgrid(jnp.linspace(-1.0, 1.0, h), jnp.linspace(-1.0, 1.0, w), indexing="ij")
+    along_BxYxX = jnp.cos(angle_B)[:, None, None] * xs_YxX + jnp.sin(angle_B)[:, None, None] * ys_YxX
+    gain_BxYxX = jnp.where(along_BxYxX > offset_B[:, None, None], factor_B[:, None, None], 1.0)
+    return x_BxNxYxXxC * gain_BxYxX[:, None, :, :, None]

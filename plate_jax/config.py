@@ -87,6 +87,7 @@ def base_config() -> ml_collections.ConfigDict:
     c.train.augment_shift = 0  # images: shift each training window by up to this many pixels (0: off)
     c.train.augment_colour = False  # images: permute, scale and offset each training window's colour channels
     c.train.augment_tone = False  # images: map each training window's channels by random tone curves
+    c.train.augment_shadow = False  # images: darken one side of a random line in each training window
     c.train.feature_noise = 0.0  # features: Gaussian noise, times each observation's standard deviation
     c.train.feature_dropout = 0.0  # features: each input feature dropped with this probability
     c.train.action_dropout = 0.0  # PlaTe: each previous action fed to the transformer hidden with this probability

@@ -37,16 +37,21 @@ class LossWeights:
 @dataclasses.dataclass(frozen=True)
 class Augmentation:
     """Training windows (plate_jax.augment). Images: a shift of up to `shift` pixels, with `tone` random tone curves,
-    with `colour` a colour change. Features: Gaussian `noise` (relative to each observation's scale) and feature
-    `dropout`. Plans: each previous action fed to the transformer hidden with probability `action_dropout`
-    (PlanningTransformer only)."""
+    with `shadow` a darkened half-plane, with `colour` a colour change. Features: Gaussian `noise` (relative to each
+    observation's scale) and feature `dropout`. Plans: each previous action fed to the transformer hidden with
+    probability `action_dropout` (PlanningTransformer only)."""
 
     shift: int = 0
     colour: bool = False
     tone: bool = False
+    shadow: bool = False
     noise: float = 0.0
     dropout: float = 0.0
     action_dropout: float = 0.0
+
+    def images(self) -> bool:
+        """Whether any image augmentation is on."""
+        return bool(self.shift or self.colour or self.tone or self.shadow)
 
 
 class TrainState(train_state.TrainState):
@@ -151,12 +156,12 @@ def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array, tota
     horizon = config.data.horizon
     t = config.train
     augmentation = Augmentation(
-        shift=t.augment_shift, colour=t.augment_colour, tone=t.augment_tone, noise=t.feature_noise,
-        dropout=t.feature_dropout, action_dropout=t.action_dropout,
+        shift=t.augment_shift, colour=t.augment_colour, tone=t.augment_tone, shadow=t.augment_shadow,
+        noise=t.feature_noise, dropout=t.feature_dropout, action_dropout=t.action_dropout,
     )  # fmt: skip
-    if (augmentation.shift or augmentation.colour or augmentation.tone) and len(obs_shape) != 3:
+    if augmentation.images() and len(obs_shape) != 3:
         raise ValueError(
-            "train.augment_shift / augment_colour / augment_tone apply to image observations "
+            "train.augment_shift / augment_colour / augment_tone / augment_shadow apply to image observations "
             f"[height, width, channels]; these are {obs_shape}"
         )
     if not 0 <= augmentation.action_dropout < 1:
@@ -202,8 +207,10 @@ def train_step(
     if axis_name is not None:
         rng = jax.random.fold_in(rng, jax.lax.axis_index(axis_name))
     a = state.augmentation
-    if a.shift or a.colour or a.tone:
-        obs = augment_windows(batch["obs"], jax.random.fold_in(rng, 1), shift=a.shift, colour=a.colour, tone=a.tone)
+    if a.images():
+        obs = augment_windows(
+            batch["obs"], jax.random.fold_in(rng, 1), shift=a.shift, colour=a.colour, tone=a.tone, shadow=a.shadow
+        )
         batch = {**batch, "obs": obs}
     if a.noise or a.dropout:
         obs = augment_features(batch["obs"], jax.random.fold_in(rng, 2), noise=a.noise, dropout=a.dropout)

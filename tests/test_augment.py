@@ -6,7 +6,7 @@ import pytest
 from tiny import tiny_config
 
 from plate_jax import steps
-from plate_jax.augment import GAIN, OFFSET, TONE_KNOTS, augment_features, augment_windows
+from plate_jax.augment import GAIN, OFFSET, SHADE, TONE_KNOTS, augment_features, augment_windows
 from plate_jax.models import make_model
 
 
@@ -80,14 +80,35 @@ def test_a_tone_curve_is_one_piecewise_linear_map_per_window_and_channel():
     assert dark_to_light
 
 
+def test_a_shadow_darkens_one_half_plane_of_each_window_by_one_factor():
+    obs = np.full((32, 3, 24, 24, 3), 200, np.uint8)
+    out = np.asarray(augment_windows(obs, jax.random.key(6), shift=0, colour=False, shadow=True), np.float64)
+    factors = set()
+    for b in range(len(obs)):
+        ratio = out[b] / 200.0
+        np.testing.assert_array_equal(ratio, np.broadcast_to(ratio[:1, ..., :1], ratio.shape))  # frames, channels
+        values = np.unique(ratio)
+        assert len(values) == 2 and values[1] == 1.0 and SHADE[0] <= values[0] <= SHADE[1]
+        factors.add(values[0])
+        dark = ratio[0, ..., 0] < 1
+        assert 0.15 < dark.mean() < 0.85, f"window {b}: one side holds {dark.mean():.0%} of the frame"
+        for line in (*dark, *dark.T):  # a half-plane meets each row and column in one run that reaches an edge
+            runs = np.flatnonzero(np.diff(line.astype(int)))
+            assert len(runs) <= 1, f"window {b}: the shadow is not a half-plane"
+    assert len(factors) == len(obs)  # windows differ
+
+
 @pytest.mark.parametrize(
-    "shift, colour, tone", [(3, False, False), (0, True, False), (3, True, False), (0, False, True)]
-)
-def test_same_key_same_windows(shift, colour, tone):
+    "shift, colour, tone, shadow",
+    [(3, False, False, False), (0, True, False, False), (3, True, False, False), (0, False, True, False),
+     (0, False, False, True)],
+)  # fmt: skip
+def test_same_key_same_windows(shift, colour, tone, shadow):
     obs = dots()
-    a = augment_windows(obs, jax.random.key(3), shift=shift, colour=colour, tone=tone)
-    np.testing.assert_array_equal(a, augment_windows(obs, jax.random.key(3), shift=shift, colour=colour, tone=tone))
-    assert not np.array_equal(a, augment_windows(obs, jax.random.key(4), shift=shift, colour=colour, tone=tone))
+    transform = dict(shift=shift, colour=colour, tone=tone, shadow=shadow)
+    a = augment_windows(obs, jax.random.key(3), **transform)
+    np.testing.assert_array_equal(a, augment_windows(obs, jax.random.key(3), **transform))
+    assert not np.array_equal(a, augment_windows(obs, jax.random.key(4), **transform))
 
 
 def test_augmenting_feature_vectors_is_refused(tmp_path):
