@@ -94,7 +94,10 @@ def planners(model, train) -> dict[str, tuple[object, str | None]]:
         f"beam {BEAM}": (closed_loop.BeamPlanner(model, BEAM), None),
     }
     for v in VIEWS:
-        views = Views(model, v, train.augment_shift, train.augment_colour, train.augment_tone, train.augment_shadow)
+        views = Views(
+            model, v, shift=train.augment_shift, colour=train.augment_colour, tone=train.augment_tone,
+            shadow=train.augment_shadow,
+        )  # fmt: skip
         rows[f"greedy, {v} views"] = (closed_loop.BeamPlanner(views), "greedy")
         rows[f"beam {BEAM}, {v} views"] = (closed_loop.BeamPlanner(views, BEAM), f"beam {BEAM}")
     for w in GOAL_WEIGHTS:

@@ -1,4 +1,5 @@
-"""Training-time image augmentation: one random shift and one random colour transform per window.
+"""Training-time augmentation: one random transform per image window (a shift, tone curves, a shadow, a colour
+change), and noise and dropout on feature windows.
 
 All frames of a window (the observations and the goal) get the same transform, so what changes between them, the
 arm's motion, is kept while the appearance the network could memorise (where the scene sits in the frame, its colours)
