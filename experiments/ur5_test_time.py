@@ -2,8 +2,8 @@
 test) of trained single-seed runs of configs/ur5_t*.py:
 
 - test-time views: the planner fed V views of (o_1, o_g), view 0 the images themselves and the others shifted and
-  recoloured as training augments them (plate_jax.augment: up to the run's train.augment_shift pixels, its
-  train.augment_colour and train.augment_tone), the views' action log-probabilities averaged at every step of the
+  recoloured as training augments them (plate_jax.augment, as the run's config.train asks: train.augment_shift,
+  augment_colour, augment_tone, augment_shadow), the views' action log-probabilities averaged at every step of the
   beam search, as models.Ensemble averages seeds';
 - goal reranking: the beam-10 plans reordered by log p(plan) - w * d, d the mean squared distance between the plan's
   last predicted state s_hat_{T+1} and the goal state f(o_g, o_g), and the plan whose d is least.
@@ -27,11 +27,11 @@ import numpy as np
 
 from experiments import main_over_runs, single_seed_ur5_run
 from plate_jax import metrics
-from plate_jax.augment import augment_windows
 from plate_jax.data import ur5
 from plate_jax.envs import closed_loop
 from plate_jax.models import Ensemble
 from plate_jax.planning import plan
+from plate_jax.steps import Augmentation
 from plate_jax.training import reaching_key
 
 BEAM = 10
@@ -46,10 +46,7 @@ class Views:
 
     member: object
     num_views: int
-    shift: int
-    colour: bool
-    tone: bool = False
-    shadow: bool = False
+    augmentation: Augmentation  # the views' transforms (its image fields)
 
     def apply(self, variables, *args, method: str):
         if method == "plan_step":  # every view's beams, with the one set of parameters
@@ -57,8 +54,7 @@ class Views:
             return Ensemble(self.member).apply({"params": tiled}, *args, method="plan_step")
         obs_O, goal_O, num_beams, horizon = args
         both = jnp.broadcast_to(jnp.stack([obs_O, goal_O]).astype(jnp.float32), (self.num_views, 2, *obs_O.shape))
-        transform = dict(shift=self.shift, colour=self.colour, tone=self.tone, shadow=self.shadow)
-        views = augment_windows(both, jax.random.key(VIEW_KEY), **transform)
+        views = self.augmentation.windows(both, jax.random.key(VIEW_KEY))
         views = views.at[0].set(both[0])
 
         def one(o, g):
@@ -94,10 +90,7 @@ def planners(model, train) -> dict[str, tuple[object, str | None]]:
         f"beam {BEAM}": (closed_loop.BeamPlanner(model, BEAM), None),
     }
     for v in VIEWS:
-        views = Views(
-            model, v, shift=train.augment_shift, colour=train.augment_colour, tone=train.augment_tone,
-            shadow=train.augment_shadow,
-        )  # fmt: skip
+        views = Views(model, v, Augmentation.from_config(train))
         rows[f"greedy, {v} views"] = (closed_loop.BeamPlanner(views), "greedy")
         rows[f"beam {BEAM}, {v} views"] = (closed_loop.BeamPlanner(views, BEAM), f"beam {BEAM}")
     for w in GOAL_WEIGHTS:

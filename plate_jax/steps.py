@@ -49,9 +49,24 @@ class Augmentation:
     dropout: float = 0.0
     action_dropout: float = 0.0
 
+    @classmethod
+    def from_config(cls, train) -> Augmentation:
+        """The augmentation config.train (`train`) asks for."""
+        return cls(
+            shift=train.augment_shift, colour=train.augment_colour, tone=train.augment_tone,
+            shadow=train.augment_shadow, noise=train.feature_noise, dropout=train.feature_dropout,
+            action_dropout=train.action_dropout,
+        )  # fmt: skip
+
     def images(self) -> bool:
         """Whether any image augmentation is on."""
         return bool(self.shift or self.colour or self.tone or self.shadow)
+
+    def windows(self, obs_BxNxYxXxC: jax.Array, key: jax.Array) -> jax.Array:
+        """Image windows augmented (augment_windows) by this augmentation's image fields."""
+        return augment_windows(
+            obs_BxNxYxXxC, key, shift=self.shift, colour=self.colour, tone=self.tone, shadow=self.shadow
+        )
 
 
 class TrainState(train_state.TrainState):
@@ -155,10 +170,7 @@ def create_train_state(config, model, obs_shape, obs_dtype, rng: jax.Array, tota
     total_steps: of the whole run, for the learning-rate schedule (make_optimizer)."""
     horizon = config.data.horizon
     t = config.train
-    augmentation = Augmentation(
-        shift=t.augment_shift, colour=t.augment_colour, tone=t.augment_tone, shadow=t.augment_shadow,
-        noise=t.feature_noise, dropout=t.feature_dropout, action_dropout=t.action_dropout,
-    )  # fmt: skip
+    augmentation = Augmentation.from_config(t)
     if augmentation.images() and len(obs_shape) != 3:
         raise ValueError(
             "train.augment_shift / augment_colour / augment_tone / augment_shadow apply to image observations "
@@ -208,10 +220,7 @@ def train_step(
         rng = jax.random.fold_in(rng, jax.lax.axis_index(axis_name))
     a = state.augmentation
     if a.images():
-        obs = augment_windows(
-            batch["obs"], jax.random.fold_in(rng, 1), shift=a.shift, colour=a.colour, tone=a.tone, shadow=a.shadow
-        )
-        batch = {**batch, "obs": obs}
+        batch = {**batch, "obs": a.windows(batch["obs"], jax.random.fold_in(rng, 1))}
     if a.noise or a.dropout:
         obs = augment_features(batch["obs"], jax.random.fold_in(rng, 2), noise=a.noise, dropout=a.dropout)
         batch = {**batch, "obs": obs}

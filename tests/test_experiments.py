@@ -20,7 +20,7 @@ from experiments import (
     ur5_states,
     ur5_test_time,
 )
-from plate_jax import metrics
+from plate_jax import metrics, steps
 from plate_jax.config import synthetic_config, ur5_config
 from plate_jax.envs import render
 from plate_jax.models import EncoderConfig, PlanningTransformer
@@ -62,12 +62,12 @@ def test_views_of_the_same_images_plan_as_the_model_and_goal_reranking_picks_by_
     starts, goals = images[:, 0], images[:, 1]
     variables = model.init(jax.random.key(1), jnp.zeros((1, 4, 32, 32, 3), jnp.uint8), jnp.zeros((1, 3), jnp.int32))
     alone = plan(model, variables, starts, goals, horizon=3, beam_size=ur5_test_time.BEAM).beams
-    same = plan(ur5_test_time.Views(model, 3, shift=0, colour=False), variables, starts, goals, horizon=3,
+    same = plan(ur5_test_time.Views(model, 3, steps.Augmentation()), variables, starts, goals, horizon=3,
                 beam_size=ur5_test_time.BEAM).beams  # fmt: skip
     np.testing.assert_array_equal(same.actions, alone.actions)  # three copies of the images average to one
     np.testing.assert_allclose(same.log_prob, alone.log_prob, rtol=1e-5)
-    views = plan(ur5_test_time.Views(model, 3, shift=4, colour=True), variables, starts, goals, horizon=3,
-                 beam_size=ur5_test_time.BEAM).beams  # fmt: skip
+    shifted = ur5_test_time.Views(model, 3, steps.Augmentation(shift=4, colour=True))
+    views = plan(shifted, variables, starts, goals, horizon=3, beam_size=ur5_test_time.BEAM).beams
     assert not np.allclose(views.log_prob, alone.log_prob)  # views 1 and 2 are other images
     unweighted = ur5_test_time.GoalReranked(model, 0.0)(variables, starts, goals, 3)
     np.testing.assert_array_equal(unweighted, alone.actions[:, 0])  # weight 0: the beam search's best
