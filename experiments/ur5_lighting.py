@@ -8,7 +8,8 @@ what a training change does to it:
   part is changed alone;
 - each appearance minus training, paired on the episodes; over the seeds, the mean of each seed's first run; and each
   later run minus the first run of its seed, paired (the same data.ur5, hence episodes and appearances, and the same
-  config.seed, hence pixel and execution noise).
+  config.seed, hence pixel and execution noise); where a lever (a run's name less its ", seed N") has such pairs
+  on two seeds or more, the mean of its paired differences [Student-t interval across the seeds].
 
     python -m experiments.ur5_lighting --runs "NAME=WORKDIR" ...
 
@@ -74,7 +75,8 @@ def markdown(rows: dict) -> str:
         "Closed-loop success % of each run's best checkpoint on its validation episodes; in brackets that appearance "
         "minus training, paired on the episodes [95% bootstrap interval]. Per T, the mean over the first run of each "
         "seed [Student-t interval across those runs], then each later run minus its seed's first run, paired on the "
-        "same episodes. `python -m experiments.ur5_lighting --runs NAME=WORKDIR ...`",
+        "same episodes, and a lever's mean of those differences over its seeds [Student-t interval]. "
+        "`python -m experiments.ur5_lighting --runs NAME=WORKDIR ...`",
     ]
     for horizon in sorted({r["horizon"] for r in rows.values()}):
         runs = {name: r for name, r in rows.items() if r["horizon"] == horizon}
@@ -107,10 +109,27 @@ def markdown(rows: dict) -> str:
                     cell += f" ({100 * d.mean():+.1f} [{100 * low:+.1f}, {100 * high:+.1f}])"
                 cells.append(cell)
             lines.append(f"| the mean of {len(firsts)} seeds' first runs |  | " + " | ".join(cells) + " |")
+        levers = {}
         for name, r, (first_name, first) in later:
             cells = [_difference(r["success"][c], first["success"][c], r["seed"]) for c in columns]
             lines.append(f"| {name} minus {first_name} |  | " + " | ".join(cells) + " |")
+            lever = (_lever(name, r["seed"]), _lever(first_name, first["seed"]))
+            levers.setdefault(lever, []).append((r, first))
+        for (lever, baseline), pairs in levers.items():
+            if len({r["seed"] for r, _ in pairs}) < 2:
+                continue
+            cells = []
+            for column in columns:
+                d = np.array([np.mean(r["success"][column]) - np.mean(first["success"][column]) for r, first in pairs])
+                low, high = metrics.seed_interval(d)
+                cells.append(f"{100 * d.mean():+.1f} [{100 * low:+.1f}, {100 * high:+.1f}]")
+            lines.append(f"| {lever} minus {baseline}, the mean of {len(pairs)} seeds |  | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _lever(name: str, seed: int) -> str:
+    """A run's name less its seed ("cosine, seed 1" -> "cosine"): the runs of one lever over seeds."""
+    return name.removesuffix(f", seed {seed}")
 
 
 def _training(column: str) -> str:

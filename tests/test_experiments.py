@@ -277,6 +277,22 @@ def test_ur5_lighting_pairs_each_appearance_with_training_and_each_run_with_its_
     assert not any(key.startswith("| c minus") for key in lines)
 
 
+def test_ur5_lighting_averages_a_levers_paired_differences_over_its_seeds_with_a_student_t_interval():
+    def run(training, seed):
+        return {"step": 1, "horizon": 3, "seed": seed, "setup": {"num_val_episodes": 4},
+                "success": {"greedy, training": training}}  # fmt: skip
+
+    rows = {"base, seed 0": run([1, 1, 0, 0], 0), "base, seed 1": run([1, 0, 0, 0], 1),
+            "cosine, seed 0": run([1, 1, 1, 0], 0), "cosine, seed 1": run([1, 1, 1, 1], 1),
+            "tone, seed 0": run([0, 0, 0, 0], 0)}  # fmt: skip
+    lines = {line.split(" | ")[0]: line for line in ur5_lighting.markdown(rows).splitlines() if line.startswith("| ")}
+    assert lines["| cosine, seed 1 minus base, seed 1"].startswith("| cosine, seed 1 minus base, seed 1 |  | +75 [")
+    low, high = metrics.seed_interval([0.25, 0.75])  # seed 0: 75 - 50; seed 1: 100 - 25
+    mean = lines["| cosine minus base, the mean of 2 seeds"]
+    assert mean == f"| cosine minus base, the mean of 2 seeds |  | +50.0 [{100 * low:+.1f}, {100 * high:+.1f}] |"
+    assert "| tone minus base, the mean of 1 seeds" not in lines  # one seed: its own paired row only
+
+
 def test_ur5_across_seeds_is_each_rows_mean_over_runs_with_a_student_t_interval_and_skips_a_row_one_run_lacks():
     def table_ii(seed, plate, ddn, methods=("PlaTe, beam 2", "DDN, beam 2")):
         cell = lambda value: {"training": value, "training_interval": (0.0, 1.0), "held_out": value / 2,  # noqa: E731
